@@ -1,0 +1,3 @@
+# FI-200: fixed impedance at 200 Nm/rad (SPEC §4)
+name: fi
+stiffness: 200.0

@@ -1,0 +1,3 @@
+# FI-900: fixed impedance at 900 Nm/rad (SPEC §4)
+name: fi
+stiffness: 900.0

@@ -1,0 +1,2 @@
+# o_t = s_t, the full state (SPEC §5)
+name: nominal

@@ -1,0 +1,146 @@
+"""Controllers FI-k, MO, MC: the policy's normalized action as an impedance command (SPEC §4).
+
+`ImpedanceController` is a TorchRL transform whose inverse maps the policy's
+`action` in [-1, 1]^d_a onto the base env's physical `command`
+[θ_eq per joint (rad), k per muscle pair (Nm/rad)]:
+
+| kind | action layout                                   | monoped d_a | biped d_a |
+|------|-------------------------------------------------|-------------|-----------|
+| fi   | [θ_eq per joint]; every joint k fixed, no pairs | 3           | 4         |
+| mo   | [θ_eq per joint, k per joint]                   | 6           | 8         |
+| mc   | [θ_eq per joint, k per joint, k per bi pair]    | 8           | 10        |
+
+Maps are linear from [-1, 1]: θ_eq onto the task's range per joint, each variable k
+onto [0, k_max]. Actions outside [-1, 1] are clipped to it, as a bounded action space
+implies; a wrong shape or a NaN raises.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torchrl.data import Bounded
+from torchrl.envs.transforms import Transform
+
+from muscoord.config import ConfigError, check_choice
+
+CONTROLLER_KINDS = ("fi", "mo", "mc")
+
+
+class ImpedanceController(Transform):
+    """Decode a normalized action [*B, d_a] into the physical command [*B, n_joints + n_pairs].
+
+    Args:
+        kind: "fi", "mo" or "mc".
+        theta_eq_range: [n_joints, 2] equilibrium-angle bounds, rad.
+        n_biarticular: number of biarticular pairs of the body.
+        k_max: top of each variable stiffness, Nm/rad.
+        stiffness: FI only, the fixed monoarticular stiffness, 0 < k <= fixed_k_max.
+        fixed_k_max: the largest FI stiffness allowed, Nm/rad.
+    """
+
+    def __init__(
+        self,
+        kind: str,
+        theta_eq_range,
+        n_biarticular: int,
+        *,
+        k_max: float,
+        stiffness: float | None = None,
+        fixed_k_max: float = 1800.0,
+    ):
+        check_choice("controller", kind, CONTROLLER_KINDS)
+        super().__init__(in_keys=[], out_keys=[], in_keys_inv=["command"], out_keys_inv=["action"])
+        rng = torch.as_tensor(np.asarray(theta_eq_range, dtype=np.float64), dtype=torch.float32)
+        self.register_buffer("theta_low", rng[:, 0].clone())
+        self.register_buffer("theta_span", (rng[:, 1] - rng[:, 0]).clone())
+        self.kind = kind
+        self.n_joints = rng.shape[0]
+        self.n_biarticular = int(n_biarticular)
+        self.k_max = float(k_max)
+        if kind == "fi":
+            ok = stiffness is not None and np.isfinite(float(stiffness))
+            if not ok or not 0 < float(stiffness) <= fixed_k_max:
+                raise ConfigError(
+                    f"controller.stiffness {stiffness!r} Nm/rad is out of range; FI-k allows "
+                    f"0 < k <= {fixed_k_max:g} (the study uses 200, 300, 600, 900)"
+                )
+            self.stiffness = float(stiffness)
+        else:
+            self.stiffness = None
+
+    @property
+    def action_dim(self) -> int:
+        """d_a: n_joints (fi), 2 n_joints (mo), 2 n_joints + n_biarticular (mc)."""
+        nj = self.n_joints
+        return {"fi": nj, "mo": 2 * nj, "mc": 2 * nj + self.n_biarticular}[self.kind]
+
+    @property
+    def name(self) -> str:
+        """Display name: MC, MO or FI<k>."""
+        return f"FI{self.stiffness:g}" if self.kind == "fi" else self.kind.upper()
+
+    def decode(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """θ_eq [*B, n_joints] (rad) and k per pair [*B, n_joints + n_biarticular] (Nm/rad)."""
+        a = action.clamp(-1.0, 1.0)
+        nj, nb = self.n_joints, self.n_biarticular
+        half = (a + 1.0) / 2.0
+        theta_eq = self.theta_low + half[..., :nj] * self.theta_span
+        batch = a.shape[:-1]
+        if self.kind == "fi":
+            k_mono = torch.full((*batch, nj), self.stiffness, dtype=a.dtype, device=a.device)
+        else:
+            k_mono = half[..., nj : 2 * nj] * self.k_max
+        if self.kind == "mc":
+            k_bi = half[..., 2 * nj : 2 * nj + nb] * self.k_max
+        else:
+            k_bi = torch.zeros((*batch, nb), dtype=a.dtype, device=a.device)
+        return theta_eq, torch.cat([k_mono, k_bi], dim=-1)
+
+    def _inv_apply_transform(self, action: torch.Tensor) -> torch.Tensor:
+        if action.shape[-1:] != (self.action_dim,):
+            raise ValueError(
+                f"{self.name} action of shape {tuple(action.shape)}; expected last dimension "
+                f"d_a = {self.action_dim} (layout: {self.layout()})"
+            )
+        if not torch.isfinite(action).all():
+            raise ValueError(f"{self.name} action holds NaN or inf: {action.tolist()}")
+        theta_eq, k = self.decode(action)
+        return torch.cat([theta_eq, k], dim=-1)
+
+    def layout(self) -> str:
+        nj, nb = self.n_joints, self.n_biarticular
+        parts = [f"{nj} θ_eq"]
+        if self.kind != "fi":
+            parts.append(f"{nj} joint k")
+        if self.kind == "mc":
+            parts.append(f"{nb} biarticular k")
+        return " + ".join(parts)
+
+    def transform_input_spec(self, input_spec):
+        # The policy acts through "action"; "command" is what the inverse writes for the
+        # base env, so it leaves the action spec (the outer data keeps the normalized
+        # action, which LastAction and the replay buffer see).
+        command = input_spec["full_action_spec", "command"]
+        del input_spec["full_action_spec", "command"]
+        batch = command.shape[:-1]
+        input_spec["full_action_spec", "action"] = Bounded(
+            low=-1.0,
+            high=1.0,
+            shape=(*batch, self.action_dim),
+            dtype=torch.float32,
+            device=command.device,
+        )
+        return input_spec
+
+
+def make_controller(cfg, *, theta_eq_range, n_biarticular: int, muscles) -> ImpedanceController:
+    """The controller of a `controller` config group entry (conf/controller/*.yaml)."""
+    return ImpedanceController(
+        str(cfg.name),
+        theta_eq_range,
+        n_biarticular,
+        k_max=float(muscles.k_max),
+        stiffness=cfg.get("stiffness"),
+        fixed_k_max=float(muscles.fixed_k_max),
+    )

@@ -1,0 +1,374 @@
+"""The batched MuJoCo env of one body: impedance commands in, physics out (SPEC §2, §3, §6).
+
+`LeggedEnv` is a TorchRL `EnvBase` with `batch_size=[num_envs]`. Its action, under the
+key `command`, is the *physical* impedance command of every env, [num_envs, n_joints + n_pairs]:
+θ_eq per joint (rad) then k per muscle pair (Nm/rad; monoarticular pairs in joint
+order, then biarticular ones). Controllers (`muscoord.controllers`) map the policy's
+normalized action onto it; observation conditions (`muscoord.observations`) build
+what the policy sees from the `state` it emits. The env knows neither.
+
+Why not `torchrl.envs.custom.mujoco.MujocoEnv`: its `mujoco` backend runs one env
+per process (batching through SerialEnv/ParallelEnv), keeps one model for all envs
+(our terrain and impedances are per env) and returns only the state after
+`frame_skip` substeps, while the rewards here need every substep. We follow its
+specs (`done`/`terminated`/`truncated` of shape [num_envs, 1]) and partial resets
+(`_reset` masks), and run the substeps with `mujoco.batch.Batch`: the N_step
+substeps of all envs in MuJoCo's C code on a thread pool, recording the sensors of
+each substep, bit-identical at any thread count.
+
+Per control step the env
+- writes each pair's servo gains (kp = k, kv = d = sqrt(c_kd k)) into its env's
+  model and holds the controls A θ_eq for N_step = sim_hz / control_hz substeps;
+- reads, per substep, the joint angles, velocities and the torque MuJoCo applied
+  (sensors evaluated by mj_step before it integrates, so each torque sits with the
+  state it was computed from) and, on the biped, whether each shank touches ground;
+- emits `state` s_t [num_envs, n_state] (qpos without x, qvel clipped, as Hopper-v4),
+  `reward` and each `reward_terms` entry [num_envs, 1], `forward_velocity` (m/s, mean
+  over the period), `unstable`, and with `record_substeps` the trace
+  `substeps/{joint_angle, joint_velocity, joint_torque}` [num_envs, N_step, n_joints].
+
+A simulation that goes unstable (a MuJoCo warning, an error, or a non-finite state)
+ends its episode as terminated with `unstable` set, its outputs zeroed; the other
+envs go on.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+
+import mujoco
+import numpy as np
+import torch
+from mujoco import batch as mjbatch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from muscoord.bodies import compile_model, terrain_heights
+from muscoord.config import ConfigError
+from muscoord.muscles import damping, incidence_matrix
+
+SUBSTEP_KEYS = ("joint_angle", "joint_velocity", "joint_torque")
+MONOPED_TERMS = ("healthy", "forward", "ctrl", "knee")
+BIPED_TERMS = ("healthy", "forward", "ctrl_left", "ctrl_right", "cross", "ground")
+
+
+def divisors(n: int) -> list[int]:
+    return [d for d in range(1, n + 1) if n % d == 0]
+
+
+def check_control_hz(control_hz, sim_hz: int) -> int:
+    """Return control_hz as an int, or raise naming the frequencies that divide sim_hz."""
+    ok = isinstance(control_hz, (int, np.integer)) or (
+        isinstance(control_hz, float) and control_hz.is_integer()
+    )
+    if not ok or control_hz <= 0 or sim_hz % int(control_hz):
+        allowed = ", ".join(str(d) for d in divisors(sim_hz) if d <= 100)
+        raise ConfigError(
+            f"freq {control_hz!r} Hz does not divide the {sim_hz} Hz simulation rate; "
+            f"allowed (Hz): {allowed}, ..."
+        )
+    return int(control_hz)
+
+
+class LeggedEnv(EnvBase):
+    """A batch of `num_envs` monopeds or bipeds (per `task`) stepped at `control_hz`.
+
+    Args:
+        task: a task config (conf/task/*.yaml).
+        control_hz: ν_c, a divisor of task.sim_hz (600).
+        num_envs: batch size (>= 1).
+        seed: episode e of env i draws terrain and initial noise from
+            `np.random.default_rng([seed, i, e])`.
+        flat: flat ground instead of the uneven height field.
+        record_substeps: also emit the per-substep trace.
+        num_threads: threads for the substeps (default: min(num_envs, CPUs)).
+        device: torch device of the outputs.
+    """
+
+    def __init__(
+        self,
+        task,
+        *,
+        control_hz: int,
+        num_envs: int = 1,
+        seed: int = 0,
+        flat: bool = False,
+        record_substeps: bool = False,
+        num_threads: int | None = None,
+        device: str | torch.device = "cpu",
+    ):
+        if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
+            raise ConfigError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        num_envs = int(num_envs)
+        self.task = task
+        self.sim_hz = int(task.sim_hz)
+        self.control_hz = check_control_hz(control_hz, self.sim_hz)
+        self.n_step = self.sim_hz // self.control_hz
+        self.max_steps = int(round(float(task.episode_seconds) * self.control_hz))
+        self.flat = bool(flat)
+        self.record_substeps = bool(record_substeps)
+        super().__init__(batch_size=torch.Size([num_envs]), device=device)
+
+        self.body = compile_model(task, flat=self.flat)
+        body = self.body
+        self.joints = body.joints
+        self.n_joints, self.n_pairs = body.n_joints, body.n_pairs
+        self.incidence = incidence_matrix(body.pairs, self.n_joints)
+        self.is_biped = task.name == "biped"
+        self.term_names = BIPED_TERMS if self.is_biped else MONOPED_TERMS
+        self.n_state = (body.model.nq - 1) + body.model.nv
+
+        self.models = [copy.copy(body.model) for _ in range(num_envs)]
+        threads = num_threads or min(num_envs, os.cpu_count() or 1)
+        self.batch = mjbatch.Batch(body.model, nsim=num_envs, nthread=int(threads))
+        self.batch.set_models(self.models)
+        self._qpos = self.batch.bind("qpos")
+        self._qvel = self.batch.bind("qvel")
+        self._site_xpos = self.batch.bind("site_xpos") if self.is_biped else None
+        self._record = {
+            "sensordata": np.empty((num_envs, self.n_step, body.model.nsensordata))
+        }
+
+        self._seed = int(seed)
+        self._episode = np.zeros(num_envs, dtype=np.int64)
+        self._steps = np.zeros(num_envs, dtype=np.int64)
+        self._foot_order = np.zeros(num_envs)
+        muscles = task.muscles
+        self.c_kd = float(muscles.c_kd)
+        self.k_limit = max(float(muscles.k_max), float(muscles.fixed_k_max))
+        self.theta_eq_range = np.deg2rad(
+            np.array([list(task.theta_eq_deg[j]) for j in self.joints], dtype=np.float64)
+        )
+        self.healthy_z = tuple(float(v) for v in task.healthy.z)
+        self.healthy_pitch = tuple(np.deg2rad(float(v)) for v in task.healthy.pitch_deg)
+        self.knee = self.joints.index("knee") if "knee" in self.joints else None
+        self.legs = {
+            side: [i for i, j in enumerate(self.joints) if j.endswith(side)]
+            for side in ("left", "right")
+        }
+        self._make_specs()
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        B, nj, npairs = self.batch_size[0], self.n_joints, self.n_pairs
+        dev = self.device
+        low = np.concatenate([self.theta_eq_range[:, 0], np.zeros(npairs)])
+        high = np.concatenate([self.theta_eq_range[:, 1], np.full(npairs, self.k_limit)])
+        self.full_action_spec = Composite(
+            command=Bounded(
+                low=torch.as_tensor(low, dtype=torch.float32).expand(B, -1).clone(),
+                high=torch.as_tensor(high, dtype=torch.float32).expand(B, -1).clone(),
+                shape=(B, nj + npairs),
+                dtype=torch.float32,
+                device=dev,
+            ),
+            shape=(B,),
+            device=dev,
+        )
+        col = (B, 1)
+        obs = Composite(
+            state=Unbounded((B, self.n_state), dtype=torch.float32, device=dev),
+            forward_velocity=Unbounded(col, dtype=torch.float32, device=dev),
+            unstable=Binary(n=1, shape=col, dtype=torch.bool, device=dev),
+            reward_terms=Composite(
+                {k: Unbounded(col, dtype=torch.float32, device=dev) for k in self.term_names},
+                shape=(B,),
+                device=dev,
+            ),
+            shape=(B,),
+            device=dev,
+        )
+        if self.record_substeps:
+            obs["substeps"] = Composite(
+                {
+                    k: Unbounded((B, self.n_step, nj), dtype=torch.float32, device=dev)
+                    for k in SUBSTEP_KEYS
+                },
+                shape=(B,),
+                device=dev,
+            )
+        self.observation_spec = obs
+        self.reward_spec = Unbounded(col, dtype=torch.float32, device=dev)
+        self.full_done_spec = Composite(
+            done=Binary(n=1, shape=col, dtype=torch.bool, device=dev),
+            terminated=Binary(n=1, shape=col, dtype=torch.bool, device=dev),
+            truncated=Binary(n=1, shape=col, dtype=torch.bool, device=dev),
+            shape=(B,),
+            device=dev,
+        )
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def num_envs(self) -> int:
+        return self.batch_size[0]
+
+    @property
+    def control_period(self) -> float:
+        """T = 1/ν_c, seconds."""
+        return self.n_step / self.sim_hz
+
+    def state_from_physics(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """s = [qpos without x, clip(qvel)]: [..., n_state] (SPEC §5)."""
+        clip = float(self.task.qvel_clip)
+        return np.concatenate([qpos[..., 1:], np.clip(qvel, -clip, clip)], axis=-1)
+
+    def _tensor(self, array, dtype=torch.float32) -> torch.Tensor:
+        return torch.as_tensor(np.ascontiguousarray(array), dtype=dtype).to(self.device)
+
+    def _foot_x_order(self, ids) -> np.ndarray:
+        """sign(x_left_tip - x_right_tip) at the current state of envs `ids`."""
+        self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_POS)
+        tips = self._site_xpos[ids][:, list(self.body.tip_sites), 0]
+        return np.sign(tips[:, 0] - tips[:, 1])
+
+    # ------------------------------------------------------------------ reset
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is not None:
+            self._seed = int(seed)
+            self._episode[:] = 0
+
+    def _new_episode(self, ids: np.ndarray) -> None:
+        task, model = self.task, self.body.model
+        self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE.value)
+        noise = float(task.init_noise)
+        for i in ids:
+            rng = np.random.default_rng([self._seed, int(i), int(self._episode[i])])
+            self._episode[i] += 1
+            if self.body.terrain_samples:
+                max_h = float(task.terrain.max_height)
+                h = terrain_heights(rng, self.body.terrain_samples, max_h)
+                self.models[i].hfield_data[:] = np.tile(h / max_h, 2)
+            self._qpos[i] = model.qpos0 + rng.uniform(-noise, noise, model.nq)
+            self._qvel[i] = rng.uniform(-noise, noise, model.nv)
+        self._steps[ids] = 0
+        if self.is_biped:
+            self._foot_order[ids] = self._foot_x_order(ids)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        B = self.num_envs
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        if mask is None:
+            ids = np.arange(B)
+        else:
+            ids = np.flatnonzero(mask.reshape(B).cpu().numpy())
+        if len(ids):
+            self._new_episode(ids)
+        zeros = torch.zeros((B, 1), dtype=torch.float32, device=self.device)
+        false = torch.zeros((B, 1), dtype=torch.bool, device=self.device)
+        out = {
+            "state": self._tensor(self.state_from_physics(self._qpos, self._qvel)),
+            "forward_velocity": zeros.clone(),
+            "unstable": false.clone(),
+            "reward_terms": {k: zeros.clone() for k in self.term_names},
+            "done": false.clone(),
+            "terminated": false.clone(),
+            "truncated": false.clone(),
+        }
+        if self.record_substeps:
+            shape = (B, self.n_step, self.n_joints)
+            out["substeps"] = {
+                k: torch.zeros(shape, dtype=torch.float32, device=self.device)
+                for k in SUBSTEP_KEYS
+            }
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+    # ------------------------------------------------------------------ step
+    def _check_command(self, command: torch.Tensor) -> np.ndarray:
+        expected = (self.num_envs, self.n_joints + self.n_pairs)
+        if tuple(command.shape) != expected:
+            raise ValueError(
+                f"impedance command of shape {tuple(command.shape)}; expected {expected} "
+                f"= [num_envs, {self.n_joints} θ_eq + {self.n_pairs} pair stiffnesses]"
+            )
+        cmd = command.detach().to("cpu", torch.float64).numpy()
+        if not np.isfinite(cmd).all():
+            raise ValueError(f"impedance command holds NaN or inf: {cmd.tolist()}")
+        k = cmd[:, self.n_joints:]
+        if (k < 0).any():
+            raise ValueError(f"pair stiffness must be >= 0 Nm/rad, got {k.tolist()}")
+        return cmd
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        cmd = self._check_command(tensordict.get("command"))
+        nj = self.n_joints
+        theta_eq, k = cmd[:, :nj], cmd[:, nj:]
+        d = damping(k, self.c_kd)
+        for model, k_i, d_i in zip(self.models, k, d):
+            model.actuator_gainprm[:, 0] = k_i
+            model.actuator_biasprm[:, 1] = -k_i
+            model.actuator_biasprm[:, 2] = -d_i
+        control = (theta_eq @ self.incidence.T)[:, None, :]
+
+        x_start = self._qpos[:, 0].copy()
+        warnings_before = self.batch.warning[..., 0].sum(-1)
+        unstable = np.zeros(self.num_envs, dtype=bool)
+        try:
+            self.batch.rollout(self.n_step, control=control, record=("sensordata",), out=self._record)
+        except mjbatch.SimulationError as err:
+            unstable[err.ids] = True
+        trace = self._record["sensordata"]
+        qpos, qvel = self._qpos, self._qvel
+        unstable |= self.batch.warning[..., 0].sum(-1) > warnings_before
+        unstable |= ~(np.isfinite(qpos).all(-1) & np.isfinite(qvel).all(-1))
+        unstable |= ~np.isfinite(trace).all((-1, -2))
+
+        s = self.body.sensors
+        angle, torque = trace[:, :, s["angle"]], trace[:, :, s["torque"]]
+        velocity = (qpos[:, 0] - x_start) / self.control_period
+        z, pitch = qpos[:, 1], qpos[:, 2]
+        healthy = (
+            (self.healthy_z[0] < z) & (z < self.healthy_z[1])
+            & (self.healthy_pitch[0] < pitch) & (pitch < self.healthy_pitch[1])
+            & ~unstable
+        )
+        vd = float(self.task.target_velocity)
+        w = self.task.reward
+        terms = {
+            "healthy": healthy.astype(np.float64),
+            "forward": np.where(velocity <= vd, velocity, 2 * vd - velocity),
+        }
+        if self.is_biped:
+            for side, idx in self.legs.items():
+                terms[f"ctrl_{side}"] = -w.ctrl_weight * (torque[:, :, idx] ** 2).sum(-1).mean(-1)
+            order = self._foot_x_order(np.arange(self.num_envs))
+            swapped = (order != 0) & (self._foot_order != 0) & (order != self._foot_order)
+            self._foot_order = np.where(order != 0, order, self._foot_order)
+            terms["cross"] = w.cross_weight * self.control_hz * swapped
+            airborne = (trace[:, :, s["ground"]] <= 0).all(-1)
+            terms["ground"] = -w.ground_weight * airborne.mean(-1)
+        else:
+            terms["ctrl"] = -w.ctrl_weight * (torque**2).sum(-1).mean(-1)
+            terms["knee"] = -w.knee_weight * (angle[:, :, self.knee] > 0).mean(-1)
+
+        state = self.state_from_physics(qpos, qvel)
+        if unstable.any():
+            state[unstable] = 0.0
+            velocity = np.where(unstable, 0.0, velocity)
+            for name in terms:
+                terms[name] = np.where(unstable, 0.0, terms[name])
+        reward = sum(terms.values())
+        self._steps += 1
+        terminated = ~healthy
+        truncated = (self._steps >= self.max_steps) & ~terminated
+
+        col = lambda a: self._tensor(a[:, None])  # noqa: E731
+        flag = lambda a: self._tensor(a[:, None], torch.bool)  # noqa: E731
+        out = {
+            "state": self._tensor(state),
+            "reward": col(reward),
+            "forward_velocity": col(velocity),
+            "unstable": flag(unstable),
+            "reward_terms": {name: col(v) for name, v in terms.items()},
+            "done": flag(terminated | truncated),
+            "terminated": flag(terminated),
+            "truncated": flag(truncated),
+        }
+        if self.record_substeps:
+            out["substeps"] = {
+                "joint_angle": self._tensor(angle),
+                "joint_velocity": self._tensor(trace[:, :, s["velocity"]]),
+                "joint_torque": self._tensor(torque),
+            }
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)

@@ -1,0 +1,118 @@
+"""Build the composed env: base body env → controller → observation condition.
+
+`build_env(cfg)` takes a config with the groups `task`, `controller`, `obs`, `freq`
+(what Hydra composes for `python -m runners.train`); `make_env(...)` loads those
+same group files by name and calls it.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+from torchrl.envs import Compose, TransformedEnv
+
+from muscoord.config import ConfigError, check_choice, group_options, load_group
+from muscoord.controllers import make_controller
+from muscoord.env import LeggedEnv, check_control_hz
+from muscoord.observations import make_condition
+
+TERRAINS = ("uneven", "flat")
+
+
+def build_env(
+    cfg: DictConfig,
+    *,
+    num_envs: int = 1,
+    seed: int = 0,
+    terrain: str = "uneven",
+    record_substeps: bool = False,
+    device: str = "cpu",
+) -> TransformedEnv:
+    """The env of `cfg` (with cfg.task, cfg.controller, cfg.obs, cfg.freq.hz).
+
+    Keys of the returned env: `observation`, `action` (normalized, [num_envs, d_a]),
+    `("next", "reward")`, `done`, `terminated`, `truncated`,
+    `("next", "reward_terms", NAME)`, and with record_substeps `("next", "substeps", K)`.
+    """
+    check_choice("terrain", terrain, TERRAINS)
+    task = cfg.task
+    obs_name = str(cfg.obs.name)
+    allowed = list(task.observation_conditions)
+    if obs_name not in allowed:
+        raise ConfigError(
+            f"observation condition {obs_name!r} is not defined for the {task.name}; "
+            f"allowed: {', '.join(allowed)}"
+        )
+    check_control_hz(cfg.freq.hz, int(task.sim_hz))
+    base = LeggedEnv(
+        task,
+        control_hz=cfg.freq.hz,
+        num_envs=num_envs,
+        seed=seed,
+        flat=terrain == "flat",
+        record_substeps=record_substeps,
+        device=device,
+    )
+    controller = make_controller(
+        cfg.controller,
+        theta_eq_range=base.theta_eq_range,
+        n_biarticular=base.n_pairs - base.n_joints,
+        muscles=task.muscles,
+    )
+    condition = make_condition(obs_name, n_joints=base.n_joints, allowed=allowed)
+    return TransformedEnv(base, Compose(controller, *condition))
+
+
+def _controller_cfg(controller) -> DictConfig:
+    if isinstance(controller, (dict, DictConfig)):
+        return OmegaConf.create(controller)
+    name = str(controller)
+    match = re.fullmatch(r"fi(\d+(?:\.\d+)?)", name)
+    if match and name not in group_options("controller"):
+        return OmegaConf.create({"name": "fi", "stiffness": float(match.group(1))})
+    return load_group("controller", name)
+
+
+def env_config(task="monoped", controller="mc", obs="nominal", freq=5) -> DictConfig:
+    """The config `make_env` builds from: the named group files, as Hydra composes them."""
+    if isinstance(freq, bool) or not isinstance(freq, (int, float, np.integer)):
+        raise ConfigError(f"freq must be a number of Hz, got {freq!r}")
+    return OmegaConf.create(
+        {
+            "task": load_group("task", task),
+            "controller": _controller_cfg(controller),
+            "obs": load_group("obs", obs),
+            "freq": {"hz": freq},
+        }
+    )
+
+
+def make_env(
+    task: str = "monoped",
+    controller: str = "mc",
+    obs: str = "nominal",
+    freq: int = 5,
+    *,
+    num_envs: int = 1,
+    seed: int = 0,
+    terrain: str = "uneven",
+    record_substeps: bool = False,
+    device: str = "cpu",
+) -> TransformedEnv:
+    """The composed TorchRL env of one experiment cell.
+
+    task: monoped | biped; controller: mc | mo | fi200 | fi300 | fi600 | fi900 | fi<K>;
+    obs: nominal | delayed | partial | delayed_partial | substituted (biped: nominal,
+    substituted); freq: control frequency in Hz, a divisor of 600.
+    """
+    cfg = env_config(task, controller, obs, freq)
+    return build_env(
+        cfg,
+        num_envs=num_envs,
+        seed=seed,
+        terrain=terrain,
+        record_substeps=record_substeps,
+        device=device,
+    )
