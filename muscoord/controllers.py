@@ -17,6 +17,8 @@ implies; a wrong shape or a NaN raises.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 from torchrl.data import Bounded
@@ -68,6 +70,9 @@ class ImpedanceController(Transform):
             self.stiffness = float(stiffness)
         else:
             self.stiffness = None
+        weight, bias = self._affine()
+        self.register_buffer("weight", weight)
+        self.register_buffer("bias", bias)
 
     @property
     def action_dim(self) -> int:
@@ -80,22 +85,36 @@ class ImpedanceController(Transform):
         """Display name: MC, MO or FI<k>."""
         return f"FI{self.stiffness:g}" if self.kind == "fi" else self.kind.upper()
 
+    def _affine(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(W [d_a, n_joints + n_pairs], b): command = clip(a) @ W + b, the maps above."""
+        nj, nb = self.n_joints, self.n_biarticular
+        n_cmd = 2 * nj + nb
+        w = torch.zeros(self.action_dim, n_cmd)
+        b = torch.zeros(n_cmd)
+        idx = torch.arange(nj)
+        w[idx, idx] = self.theta_span / 2  # θ_eq = low + (a + 1)/2 span
+        b[:nj] = self.theta_low + self.theta_span / 2
+        if self.kind == "fi":
+            b[nj : 2 * nj] = self.stiffness
+        else:
+            n_var = nj + (nb if self.kind == "mc" else 0)  # variable stiffnesses
+            var = torch.arange(n_var)
+            w[nj + var, nj + var] = self.k_max / 2  # k = (a + 1)/2 k_max
+            b[nj : nj + n_var] = self.k_max / 2
+        return w, b
+
     def decode(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """θ_eq [*B, n_joints] (rad) and k per pair [*B, n_joints + n_biarticular] (Nm/rad)."""
-        a = action.clamp(-1.0, 1.0)
-        nj, nb = self.n_joints, self.n_biarticular
-        half = (a + 1.0) / 2.0
-        theta_eq = self.theta_low + half[..., :nj] * self.theta_span
-        batch = a.shape[:-1]
-        if self.kind == "fi":
-            k_mono = torch.full((*batch, nj), self.stiffness, dtype=a.dtype, device=a.device)
-        else:
-            k_mono = half[..., nj : 2 * nj] * self.k_max
-        if self.kind == "mc":
-            k_bi = half[..., 2 * nj : 2 * nj + nb] * self.k_max
-        else:
-            k_bi = torch.zeros((*batch, nb), dtype=a.dtype, device=a.device)
-        return theta_eq, torch.cat([k_mono, k_bi], dim=-1)
+        command = self._decode(action)
+        return command[..., : self.n_joints], command[..., self.n_joints :]
+
+    def _decode(self, action: torch.Tensor) -> torch.Tensor:
+        w, b = self.weight, self.bias
+        if w.device != action.device or w.dtype != action.dtype:
+            w, b = w.to(action), b.to(action)
+        return torch.addmm(b, action.clamp(-1.0, 1.0).reshape(-1, w.shape[0]), w).reshape(
+            *action.shape[:-1], w.shape[1]
+        )
 
     def _inv_apply_transform(self, action: torch.Tensor) -> torch.Tensor:
         if action.shape[-1:] != (self.action_dim,):
@@ -103,10 +122,9 @@ class ImpedanceController(Transform):
                 f"{self.name} action of shape {tuple(action.shape)}; expected last dimension "
                 f"d_a = {self.action_dim} (layout: {self.layout()})"
             )
-        if not torch.isfinite(action).all():
+        if not math.isfinite(action.sum().item()):  # NaN and ±inf reach the sum
             raise ValueError(f"{self.name} action holds NaN or inf: {action.tolist()}")
-        theta_eq, k = self.decode(action)
-        return torch.cat([theta_eq, k], dim=-1)
+        return self._decode(action)
 
     def layout(self) -> str:
         nj, nb = self.n_joints, self.n_biarticular

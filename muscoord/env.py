@@ -25,7 +25,8 @@ Per control step the env
 - emits `state` s_t [num_envs, n_state] (qpos without x, qvel clipped, as Hopper-v4),
   `reward` and each `reward_terms` entry [num_envs, 1], `forward_velocity` (m/s, mean
   over the period), `unstable`, and with `record_substeps` the trace
-  `substeps/{joint_angle, joint_velocity, joint_torque}` [num_envs, N_step, n_joints].
+  `substeps/{joint_angle, joint_velocity, joint_torque}` [num_envs, N_step, n_joints]
+  (biped also `substeps/ground_contact` [num_envs, N_step, 2], left and right shank).
 
 A simulation that goes unstable (a MuJoCo warning, an error, or a non-finite state)
 ends its episode as terminated with `unstable` set, its outputs zeroed; the other
@@ -141,8 +142,15 @@ class LeggedEnv(EnvBase):
         self.theta_eq_range = np.deg2rad(
             np.array([list(task.theta_eq_deg[j]) for j in self.joints], dtype=np.float64)
         )
+        # Plain floats: OmegaConf attribute access costs microseconds on the hot path.
+        self.target_velocity = float(task.target_velocity)
+        self.qvel_clip = float(task.qvel_clip)
+        self.weights = {k: float(v) for k, v in task.reward.items()}
         self.healthy_z = tuple(float(v) for v in task.healthy.z)
         self.healthy_pitch = tuple(np.deg2rad(float(v)) for v in task.healthy.pitch_deg)
+        # open intervals on (z, φ_b) = qpos[1:3]
+        self._healthy_low = np.array([self.healthy_z[0], self.healthy_pitch[0]])
+        self._healthy_high = np.array([self.healthy_z[1], self.healthy_pitch[1]])
         self.knee = self.joints.index("knee") if "knee" in self.joints else None
         self.legs = {
             side: [i for i, j in enumerate(self.joints) if j.endswith(side)]
@@ -181,14 +189,16 @@ class LeggedEnv(EnvBase):
             device=dev,
         )
         if self.record_substeps:
-            obs["substeps"] = Composite(
-                {
-                    k: Unbounded((B, self.n_step, nj), dtype=torch.float32, device=dev)
-                    for k in SUBSTEP_KEYS
-                },
-                shape=(B,),
-                device=dev,
-            )
+            substeps = {
+                k: Unbounded((B, self.n_step, nj), dtype=torch.float32, device=dev)
+                for k in SUBSTEP_KEYS
+            }
+            if self.is_biped:
+                legs = len(self.legs)
+                substeps["ground_contact"] = Binary(
+                    n=legs, shape=(B, self.n_step, legs), dtype=torch.bool, device=dev
+                )
+            obs["substeps"] = Composite(substeps, shape=(B,), device=dev)
         self.observation_spec = obs
         self.reward_spec = Unbounded(col, dtype=torch.float32, device=dev)
         self.full_done_spec = Composite(
@@ -211,7 +221,7 @@ class LeggedEnv(EnvBase):
 
     def state_from_physics(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         """s = [qpos without x, clip(qvel)]: [..., n_state] (SPEC §5)."""
-        clip = float(self.task.qvel_clip)
+        clip = self.qvel_clip
         return np.concatenate([qpos[..., 1:], np.clip(qvel, -clip, clip)], axis=-1)
 
     def _tensor(self, array, dtype=torch.float32) -> torch.Tensor:
@@ -267,11 +277,7 @@ class LeggedEnv(EnvBase):
             "truncated": false.clone(),
         }
         if self.record_substeps:
-            shape = (B, self.n_step, self.n_joints)
-            out["substeps"] = {
-                k: torch.zeros(shape, dtype=torch.float32, device=self.device)
-                for k in SUBSTEP_KEYS
-            }
+            out["substeps"] = self.observation_spec["substeps"].zero()
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
     # ------------------------------------------------------------------ step
@@ -282,17 +288,16 @@ class LeggedEnv(EnvBase):
                 f"impedance command of shape {tuple(command.shape)}; expected {expected} "
                 f"= [num_envs, {self.n_joints} θ_eq + {self.n_pairs} pair stiffnesses]"
             )
-        cmd = command.detach().to("cpu", torch.float64).numpy()
-        if not np.isfinite(cmd).all():
+        cmd = command.detach().cpu().numpy().astype(np.float64)
+        if not np.isfinite(cmd.sum()):  # NaN and ±inf reach the sum
             raise ValueError(f"impedance command holds NaN or inf: {cmd.tolist()}")
-        k = cmd[:, self.n_joints:]
-        if (k < 0).any():
-            raise ValueError(f"pair stiffness must be >= 0 Nm/rad, got {k.tolist()}")
+        if cmd[:, self.n_joints :].min() < 0:
+            raise ValueError(f"pair stiffness must be >= 0 Nm/rad, got {cmd[:, self.n_joints:].tolist()}")
         return cmd
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         cmd = self._check_command(tensordict.get("command"))
-        nj = self.n_joints
+        B, nj, N = self.num_envs, self.n_joints, self.n_step
         theta_eq, k = cmd[:, :nj], cmd[:, nj:]
         d = damping(k, self.c_kd)
         for model, k_i, d_i in zip(self.models, k, d):
@@ -301,74 +306,88 @@ class LeggedEnv(EnvBase):
             model.actuator_biasprm[:, 2] = -d_i
         control = (theta_eq @ self.incidence.T)[:, None, :]
 
-        x_start = self._qpos[:, 0].copy()
+        qpos, qvel = self._qpos, self._qvel
+        x_start = qpos[:, 0].copy()
         warnings_before = self.batch.warning[..., 0].sum(-1)
-        unstable = np.zeros(self.num_envs, dtype=bool)
+        unstable = np.zeros(B, dtype=bool)
         try:
-            self.batch.rollout(self.n_step, control=control, record=("sensordata",), out=self._record)
+            self.batch.rollout(N, control=control, record=("sensordata",), out=self._record)
         except mjbatch.SimulationError as err:
             unstable[err.ids] = True
         trace = self._record["sensordata"]
-        qpos, qvel = self._qpos, self._qvel
         unstable |= self.batch.warning[..., 0].sum(-1) > warnings_before
-        unstable |= ~(np.isfinite(qpos).all(-1) & np.isfinite(qvel).all(-1))
-        unstable |= ~np.isfinite(trace).all((-1, -2))
+        unstable |= ~np.isfinite(qpos.sum(-1) + qvel.sum(-1) + trace.sum((-1, -2)))
 
         s = self.body.sensors
         angle, torque = trace[:, :, s["angle"]], trace[:, :, s["torque"]]
         velocity = (qpos[:, 0] - x_start) / self.control_period
-        z, pitch = qpos[:, 1], qpos[:, 2]
-        healthy = (
-            (self.healthy_z[0] < z) & (z < self.healthy_z[1])
-            & (self.healthy_pitch[0] < pitch) & (pitch < self.healthy_pitch[1])
-            & ~unstable
-        )
-        vd = float(self.task.target_velocity)
-        w = self.task.reward
+        z_pitch = qpos[:, 1:3]
+        healthy = ((self._healthy_low < z_pitch) & (z_pitch < self._healthy_high)).all(-1)
+        healthy &= ~unstable
+        vd, w = self.target_velocity, self.weights
         terms = {
             "healthy": healthy.astype(np.float64),
             "forward": np.where(velocity <= vd, velocity, 2 * vd - velocity),
         }
         if self.is_biped:
             for side, idx in self.legs.items():
-                terms[f"ctrl_{side}"] = -w.ctrl_weight * (torque[:, :, idx] ** 2).sum(-1).mean(-1)
-            order = self._foot_x_order(np.arange(self.num_envs))
+                leg = torque[:, :, idx]
+                terms[f"ctrl_{side}"] = -w["ctrl_weight"] / N * np.einsum("bnj,bnj->b", leg, leg)
+            order = self._foot_x_order(np.arange(B))
             swapped = (order != 0) & (self._foot_order != 0) & (order != self._foot_order)
             self._foot_order = np.where(order != 0, order, self._foot_order)
-            terms["cross"] = w.cross_weight * self.control_hz * swapped
-            airborne = (trace[:, :, s["ground"]] <= 0).all(-1)
-            terms["ground"] = -w.ground_weight * airborne.mean(-1)
+            terms["cross"] = w["cross_weight"] * self.control_hz * swapped
+            contact = trace[:, :, s["ground"]] > 0
+            terms["ground"] = -w["ground_weight"] / N * np.count_nonzero(~contact.any(-1), axis=-1)
         else:
-            terms["ctrl"] = -w.ctrl_weight * (torque**2).sum(-1).mean(-1)
-            terms["knee"] = -w.knee_weight * (angle[:, :, self.knee] > 0).mean(-1)
+            terms["ctrl"] = -w["ctrl_weight"] / N * np.einsum("bnj,bnj->b", torque, torque)
+            terms["knee"] = -w["knee_weight"] / N * np.count_nonzero(angle[:, :, self.knee] > 0, axis=-1)
 
-        state = self.state_from_physics(qpos, qvel)
-        if unstable.any():
-            state[unstable] = 0.0
-            velocity = np.where(unstable, 0.0, velocity)
-            for name in terms:
-                terms[name] = np.where(unstable, 0.0, terms[name])
-        reward = sum(terms.values())
         self._steps += 1
         terminated = ~healthy
         truncated = (self._steps >= self.max_steps) & ~terminated
-
-        col = lambda a: self._tensor(a[:, None])  # noqa: E731
-        flag = lambda a: self._tensor(a[:, None], torch.bool)  # noqa: E731
+        # One float and one bool buffer, sliced: a tensor per key costs more than the maths.
+        ns = self.n_state
+        values = np.empty((B, ns + 2 + len(terms)), dtype=np.float32)
+        values[:, : qpos.shape[1] - 1] = qpos[:, 1:]
+        values[:, qpos.shape[1] - 1 : ns] = np.clip(qvel, -self.qvel_clip, self.qvel_clip)
+        values[:, ns + 1] = velocity
+        for i, term in enumerate(terms.values()):
+            values[:, ns + 2 + i] = term
+        if unstable.any():
+            values[unstable] = 0.0
+        values[:, ns] = values[:, ns + 2 :].sum(-1)  # reward: the sum of its terms
+        values = torch.from_numpy(values).to(self.device)
+        flags = torch.from_numpy(
+            np.stack([unstable, terminated | truncated, terminated, truncated], axis=1)
+        ).to(self.device)
         out = {
-            "state": self._tensor(state),
-            "reward": col(reward),
-            "forward_velocity": col(velocity),
-            "unstable": flag(unstable),
-            "reward_terms": {name: col(v) for name, v in terms.items()},
-            "done": flag(terminated | truncated),
-            "terminated": flag(terminated),
-            "truncated": flag(truncated),
+            "state": values[:, :ns],
+            "reward": values[:, ns : ns + 1],
+            "forward_velocity": values[:, ns + 1 : ns + 2],
+            "reward_terms": self._unsafe_td(
+                dict(zip(self.term_names, values[:, ns + 2 :].split(1, dim=1)))
+            ),
+            "unstable": flags[:, 0:1],
+            "done": flags[:, 1:2],
+            "terminated": flags[:, 2:3],
+            "truncated": flags[:, 3:4],
         }
         if self.record_substeps:
-            out["substeps"] = {
+            substeps = {
                 "joint_angle": self._tensor(angle),
                 "joint_velocity": self._tensor(trace[:, :, s["velocity"]]),
                 "joint_torque": self._tensor(torque),
             }
-        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+            if self.is_biped:
+                substeps["ground_contact"] = self._tensor(contact, torch.bool)
+            out["substeps"] = self._unsafe_td(substeps)
+        return self._unsafe_td(out)
+
+    def _unsafe_td(self, entries: dict) -> TensorDict:
+        """A TensorDict of tensors we built with the right batch size and device.
+
+        Skips TensorDict's per-entry validation, which costs more per control step
+        than all the reward maths (tensordict's own fast path, used by TorchRL).
+        """
+        return TensorDict._new_unsafe(entries, batch_size=self.batch_size, device=self.device)
