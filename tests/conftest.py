@@ -1,0 +1,62 @@
+"""Shared helpers for the tests: SPEC numbers restated independently of the library."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+# SPEC §4 ranges, rad, restated here so the tests do not read them from the code under test.
+SPEC_THETA_EQ = {
+    "hip": (-math.pi / 3, 2 * math.pi / 3),
+    "knee": (-17 * math.pi / 18, 0.0),
+    "ankle": (-math.pi / 3, math.pi / 3),
+}
+SPEC_JOINTS = {
+    "monoped": ["hip", "knee", "ankle"],
+    "biped": ["hip", "knee", "hip", "knee"],
+}
+SPEC_K_MAX = 1500.0
+SPEC_C_KD = 0.02
+SPEC_ACTION_DIM = {
+    ("monoped", "fi"): 3, ("monoped", "mo"): 6, ("monoped", "mc"): 8,
+    ("biped", "fi"): 4, ("biped", "mo"): 8, ("biped", "mc"): 10,
+}
+MONOPED_CONDITIONS = ["nominal", "delayed", "partial", "delayed_partial", "substituted"]
+BIPED_CONDITIONS = ["nominal", "substituted"]
+
+
+def spec_decode(task: str, kind: str, action: np.ndarray, fixed_k: float = 300.0):
+    """SPEC §4 maps: normalized action [d_a] -> (θ_eq [n_j] rad, k_mono [n_j], k_bi [n_bi])."""
+    joints = SPEC_JOINTS[task]
+    nj = len(joints)
+    lo = np.array([SPEC_THETA_EQ[j][0] for j in joints])
+    hi = np.array([SPEC_THETA_EQ[j][1] for j in joints])
+    a = np.clip(np.asarray(action, dtype=np.float64), -1, 1)
+    theta_eq = lo + (a[:nj] + 1) / 2 * (hi - lo)
+    n_bi = 2
+    if kind == "fi":
+        k_mono = np.full(nj, fixed_k)
+    else:
+        k_mono = (a[nj : 2 * nj] + 1) / 2 * SPEC_K_MAX
+    k_bi = (a[2 * nj : 2 * nj + n_bi] + 1) / 2 * SPEC_K_MAX if kind == "mc" else np.zeros(n_bi)
+    return theta_eq, k_mono, k_bi
+
+
+def spec_stiffness_matrix(task: str, k_mono, k_bi) -> np.ndarray:
+    """K of SPEC §3, written out: diag(k) plus the biarticular blocks."""
+    K = np.diag(np.asarray(k_mono, dtype=np.float64))
+    if task == "monoped":
+        k12, k23 = k_bi
+        K += np.array([[k12, k12, 0], [k12, k12 + k23, k23], [0, k23, k23]])
+    else:
+        kl, kr = k_bi
+        K[:2, :2] += np.array([[kl, kl], [kl, kl]])
+        K[2:, 2:] += np.array([[kr, kr], [kr, kr]])
+    return K
+
+
+@pytest.fixture
+def torch_seed():
+    torch.manual_seed(0)
+    return torch.Generator().manual_seed(0)

@@ -1,0 +1,84 @@
+"""Bad input gets an early error naming the value and what is allowed."""
+
+import pytest
+import torch
+
+from muscoord import ConfigError, make_env
+from muscoord.env import LeggedEnv
+from muscoord.config import load_group
+
+
+@pytest.mark.parametrize(
+    "kwargs,words",
+    [
+        ({"task": "triped"}, ["triped", "biped", "monoped"]),
+        ({"controller": "pid"}, ["pid", "mc", "mo", "fi300"]),
+        ({"obs": "blind"}, ["blind", "nominal", "delayed_partial"]),
+        ({"freq": 7}, ["7", "600", "allowed", "3, 4, 5, 6"]),
+        ({"freq": 0}, ["0", "allowed"]),
+        ({"freq": 2.5}, ["2.5", "allowed"]),
+        ({"freq": "5"}, ["'5'", "Hz"]),
+        ({"task": "biped", "obs": "partial"}, ["partial", "biped", "nominal, substituted"]),
+        ({"task": "biped", "obs": "delayed"}, ["delayed", "biped"]),
+        ({"controller": "fi0"}, ["0", "0 < k <= 1800"]),
+        ({"controller": "fi2000"}, ["2000", "0 < k <= 1800"]),
+        ({"num_envs": 0}, ["num_envs", "0", ">= 1"]),
+        ({"num_envs": 1.5}, ["num_envs", "1.5"]),
+        ({"terrain": "hilly"}, ["hilly", "uneven", "flat"]),
+    ],
+)
+def test_bad_config_is_named(kwargs, words):
+    with pytest.raises(ConfigError) as err:
+        make_env(**kwargs)
+    for word in words:
+        assert word in str(err.value), (word, str(err.value))
+
+
+def test_fixed_stiffness_bounds_inclusive():
+    assert make_env(controller="fi1800").transform[0].stiffness == 1800.0
+    env = make_env(controller={"name": "fi", "stiffness": 450})
+    assert env.action_spec.shape[-1] == 3
+
+
+def test_action_of_wrong_shape_or_nan():
+    env = make_env("monoped", "mo", "nominal", freq=20, num_envs=2)
+    td = env.reset()
+    td["action"] = torch.zeros(2, 8)
+    with pytest.raises(ValueError, match=r"MO action of shape \(2, 8\); expected last dimension d_a = 6"):
+        env.step(td)
+    td["action"] = torch.zeros(2, 6)
+    td["action"][1, 3] = float("nan")
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(td)
+
+
+def test_base_env_checks_its_command():
+    env = LeggedEnv(load_group("task", "monoped"), control_hz=20, num_envs=1)
+    td = env.reset()
+    td["command"] = torch.zeros(1, 4)
+    with pytest.raises(ValueError, match=r"expected \(1, 8\)"):
+        env.step(td)
+    td["command"] = torch.zeros(1, 8)
+    td["command"][0, 5] = -1.0
+    with pytest.raises(ValueError, match="stiffness must be >= 0"):
+        env.step(td)
+
+
+def test_unstable_simulation_ends_only_its_episode():
+    env = LeggedEnv(load_group("task", "monoped"), control_hz=20, num_envs=2, seed=0)
+    td = env.reset()
+    command = torch.zeros(2, 8)
+    command[:, 3:6] = 300.0
+    command[0, 3:6] = 1e12  # far beyond any sane stiffness: explicit Euler blows up
+    td["command"] = command
+    nxt = env.step(td)["next"]
+    assert nxt["unstable"][0].item() and nxt["terminated"][0].item()
+    assert not nxt["unstable"][1].item() and not nxt["done"][1].item()
+    assert torch.isfinite(nxt["state"]).all() and torch.isfinite(nxt["reward"]).all()
+    # the batch goes on: reset the broken env and step both again
+    nxt["_reset"] = torch.tensor([[True], [False]])
+    td = env.reset(nxt)
+    td["command"] = torch.zeros(2, 8)
+    td["command"][:, 3:6] = 300.0
+    nxt = env.step(td)["next"]
+    assert not nxt["unstable"].any()
