@@ -14,7 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 
 # The config groups that describe one env, in the order they compose.
-ENV_GROUPS = ("task", "controller", "obs", "freq")
+ENV_GROUPS = ("task", "controller", "obs")
 
 
 class ConfigError(ValueError):
@@ -44,3 +44,14 @@ def check_choice(what: str, value, allowed) -> None:
     if value not in allowed:
         listed = ", ".join(str(a) for a in allowed)
         raise ConfigError(f"unknown {what} {value!r}; allowed: {listed}")
+
+
+def discount(c_nu, control_hz) -> float:
+    """γ = 1 - c_ν / ν_c (SPEC §7): the discount per control period."""
+    gamma = 1.0 - float(c_nu) / float(control_hz)
+    if not 0.0 < gamma < 1.0:
+        raise ConfigError(f"discount 1 - c_nu/freq = {gamma} from c_nu={c_nu}, freq={control_hz}: must lie in (0, 1)")
+    return gamma
+
+
+OmegaConf.register_new_resolver("discount", discount, replace=True)

@@ -1,8 +1,8 @@
 """Build the composed env: base body env → controller → observation condition.
 
-`build_env(cfg)` takes a config with the groups `task`, `controller`, `obs`, `freq`
-(what Hydra composes for `python -m runners.train`); `make_env(...)` loads those
-same group files by name and calls it.
+`build_env(cfg)` takes a config with the groups `task`, `controller`, `obs` and the
+value `freq` (what Hydra composes for `python -m runners.train`); `make_env(...)`
+loads those same group files by name and calls it.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ def build_env(
     record_substeps: bool = False,
     device: str = "cpu",
 ) -> TransformedEnv:
-    """The env of `cfg` (with cfg.task, cfg.controller, cfg.obs, cfg.freq.hz).
+    """The env of `cfg` (with cfg.task, cfg.controller, cfg.obs, cfg.freq).
 
     Keys of the returned env: `observation`, `action` (normalized, [num_envs, d_a]),
     `("next", "reward")`, `done`, `terminated`, `truncated`,
@@ -45,10 +45,10 @@ def build_env(
             f"observation condition {obs_name!r} is not defined for the {task.name}; "
             f"allowed: {', '.join(allowed)}"
         )
-    check_control_hz(cfg.freq.hz, int(task.sim_hz))
+    check_control_hz(cfg.freq, int(task.sim_hz))
     base = LeggedEnv(
         task,
-        control_hz=cfg.freq.hz,
+        control_hz=cfg.freq,
         num_envs=num_envs,
         seed=seed,
         flat=terrain == "flat",
@@ -84,7 +84,7 @@ def env_config(task="monoped", controller="mc", obs="nominal", freq=5) -> DictCo
             "task": load_group("task", task),
             "controller": _controller_cfg(controller),
             "obs": load_group("obs", obs),
-            "freq": {"hz": freq},
+            "freq": freq,
         }
     )
 

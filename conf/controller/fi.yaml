@@ -2,4 +2,5 @@
 # stiffness is fixed at `stiffness` Nm/rad, no biarticular pair.
 # Any stiffness: controller=fi controller.stiffness=450
 name: fi
-stiffness: 300.0
+stiffness: 300
+tag: fi${.stiffness}        # names the run folder: fi450

@@ -1,3 +1,4 @@
 # FI-300: fixed impedance at 300 Nm/rad (SPEC §4)
 name: fi
-stiffness: 300.0
+stiffness: 300
+tag: fi${.stiffness}

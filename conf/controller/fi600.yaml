@@ -1,3 +1,4 @@
 # FI-600: fixed impedance at 600 Nm/rad (SPEC §4)
 name: fi
-stiffness: 600.0
+stiffness: 600
+tag: fi${.stiffness}

@@ -1,3 +1,4 @@
 # FI-900: fixed impedance at 900 Nm/rad (SPEC §4)
 name: fi
-stiffness: 900.0
+stiffness: 900
+tag: fi${.stiffness}

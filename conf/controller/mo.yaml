@@ -1,2 +1,3 @@
 # MO, variable monoarticular impedance (SPEC §4): θ_eq and k per joint, no biarticular pair.
 name: mo
+tag: mo

@@ -1,0 +1,43 @@
+# python -m runners.train [group=option ...] [key=value ...]
+# Groups: task (monoped, biped), controller (mc, mo, fi200..fi900, fi), obs (nominal,
+# delayed, partial, delayed_partial, substituted), algo (sac), logger (wandb, csv, none).
+defaults:
+  - task: monoped
+  - controller: mc
+  - obs: nominal
+  - algo: sac
+  - logger: wandb
+  - _self_
+
+freq: 5                     # control frequency ν_c in Hz: any divisor of 600 (study: 20, 10, 5, 3)
+seed: 0
+total_frames: 100000        # control steps of training, the same for every controller
+device: auto                # auto: cuda when present, else cpu
+terrain: uneven             # uneven | flat
+num_envs: 1                 # training envs stepped together
+frames_per_batch: 50        # collector batch; then utd_ratio x this many gradient steps
+deterministic: false        # true: deterministic torch kernels (CPU runs are already repeatable)
+resume: auto                # auto: continue a run folder's checkpoint | never: refuse to reuse a folder
+progress: true              # tqdm progress bar
+
+eval:
+  interval: 5000            # frames between evaluations during training
+  episodes: 10              # deterministic episodes per periodic evaluation (batched)
+  final_episodes: 100       # episodes of the final evaluation (SPEC §8)
+  seed_offset: 1000000      # eval terrain seeds: seed + offset, never a training episode's
+
+checkpoint:
+  interval: 5000            # frames between atomic checkpoints
+  replay_buffer: true       # keep the replay buffer in the checkpoint (exact resume)
+
+run_name: ${task.name}-${obs.name}-${freq}hz-${controller.tag}-s${seed}
+run_group: ${task.name}-${obs.name}-${freq}hz-${controller.tag}
+
+hydra:
+  run:
+    dir: outputs/runs/${task.name}/${obs.name}/${freq}hz/${controller.tag}/seed${seed}
+  sweep:
+    dir: outputs/sweeps
+    subdir: ${task.name}/${obs.name}/${freq}hz/${controller.tag}/seed${seed}
+  job:
+    chdir: false

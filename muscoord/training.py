@@ -1,0 +1,470 @@
+"""Train one policy (SPEC §7) and evaluate it (SPEC §8): the loop, read top to bottom.
+
+    run_training(cfg, run_dir)
+
+1. Build the training env (cfg.num_envs envs) and an evaluation env, SAC, a replay
+   buffer and TorchRL's `Collector`.
+2. If `run_dir` holds a checkpoint of the same config, load it and go on from its
+   frame counter; if it holds `results.json`, the run is complete: return it.
+3. For each collected batch: store it (biped: mirrored too), take
+   `utd_ratio x batch` gradient steps once past the warm-up, append a row to
+   `metrics.csv`, evaluate every `eval.interval` frames, checkpoint atomically every
+   `checkpoint.interval` frames.
+4. Evaluate `eval.final_episodes` episodes on fresh terrain; write `results.json`.
+
+A frame is one control step of one env. A NaN loss stops the run, keeps the last good
+checkpoint and says why in `train.log`.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import os
+import random
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import RewardSum, Transform
+from tqdm.auto import tqdm
+
+from muscoord.agent import make_sac, sac_update
+from muscoord.config import ConfigError, check_choice
+from muscoord.evaluation import evaluate, upper_bound
+from muscoord.make import build_env
+from muscoord.mirror import mirror_indices, mirror_transition
+
+log = logging.getLogger("muscoord.training")
+
+CHECKPOINT = "checkpoint.pt"
+METRICS = "metrics.csv"
+RESULTS = "results.json"
+CONFIG = "config.yaml"
+
+# Keys a run may change on resume: they do not change what is learnt.
+RESUMABLE_KEYS = ("resume", "progress", "device", "logger", "eval.final_episodes", "hydra")
+
+REPLAY_KEYS = (
+    "observation",
+    "action",
+    ("next", "observation"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+)
+
+
+class EpisodeTermSums(Transform):
+    """Running episode sums of every reward term: `episode_terms/NAME` [*B, 1].
+
+    The companion of TorchRL's RewardSum (which only sums reward-spec entries; the terms
+    are observations of the base env). Zero at reset.
+    """
+
+    def __init__(self, terms):
+        self.terms = list(terms)
+        super().__init__(in_keys=[("reward_terms", t) for t in self.terms],
+                         out_keys=[("episode_terms", t) for t in self.terms])
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        for in_key, out_key in zip(self.in_keys, self.out_keys):
+            previous = tensordict.get(out_key, None)
+            value = next_tensordict.get(in_key)
+            next_tensordict.set(out_key, value if previous is None else previous + value)
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        for in_key, out_key in zip(self.in_keys, self.out_keys):
+            tensordict_reset.set(out_key, torch.zeros_like(tensordict_reset.get(in_key)))
+        return tensordict_reset
+
+    def transform_observation_spec(self, observation_spec):
+        observation_spec["episode_terms"] = observation_spec["reward_terms"].clone()
+        return observation_spec
+
+
+class TrainingError(RuntimeError):
+    """The run stopped; the message says why and which checkpoint was kept."""
+
+
+def resolve_device(name: str) -> torch.device:
+    """'auto' picks cuda when present, else cpu."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"device {name!r} asked for but no CUDA device is present; use device=cpu or auto")
+    return device
+
+
+def validate(cfg: DictConfig) -> None:
+    """Clear errors for values that would otherwise fail deep inside the run."""
+    def positive_int(name, value):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ConfigError(f"{name} must be a positive integer, got {value!r}")
+
+    positive_int("total_frames", cfg.total_frames)
+    positive_int("eval.interval", cfg.eval.interval)
+    positive_int("eval.episodes", cfg.eval.episodes)
+    positive_int("eval.final_episodes", cfg.eval.final_episodes)
+    positive_int("checkpoint.interval", cfg.checkpoint.interval)
+    positive_int("frames_per_batch", cfg.frames_per_batch)
+    positive_int("num_envs", cfg.num_envs)
+    positive_int("algo.batch_size", cfg.algo.batch_size)
+    if cfg.total_frames <= cfg.algo.warmup_frames:
+        raise ConfigError(
+            f"total_frames={cfg.total_frames} is not above the random warm-up "
+            f"algo.warmup_frames={cfg.algo.warmup_frames}: nothing would be learnt"
+        )
+    check_choice("resume", cfg.resume, ("auto", "never"))
+    check_choice("logger", cfg.logger.name, ("wandb", "csv", "none"))
+
+
+def identity(cfg: DictConfig) -> dict:
+    """What identifies a run in tables: task, controller, obs, freq, seed, budget."""
+    return {
+        "task": str(cfg.task.name),
+        "controller": str(cfg.controller.tag),
+        "obs": str(cfg.obs.name),
+        "freq": int(cfg.freq),
+        "seed": int(cfg.seed),
+        "total_frames": int(cfg.total_frames),
+    }
+
+
+def _comparable(cfg: DictConfig) -> dict:
+    data = OmegaConf.to_container(cfg, resolve=True)
+    for key in RESUMABLE_KEYS:
+        parts = key.split(".")
+        node = data
+        for part in parts[:-1]:
+            node = node.get(part, {})
+        node.pop(parts[-1], None)
+    return data
+
+
+def _differences(a, b, prefix="") -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for key in sorted(set(a) | set(b)):
+            out += _differences(a.get(key), b.get(key), f"{prefix}{key}.")
+        return out
+    return [] if a == b else [f"{prefix[:-1]}: {a!r} -> {b!r}"]
+
+
+# ---------------------------------------------------------------------------- files
+class MetricsFile:
+    """metrics.csv: one row per collected batch, appended and flushed as it comes."""
+
+    def __init__(self, path: Path, columns: list[str]):
+        self.path, self.columns = path, columns
+
+    def truncate_after(self, frames: int) -> None:
+        """Drop rows past `frames` (written after the checkpoint a resume starts from)."""
+        if not self.path.exists():
+            return
+        with self.path.open() as f:
+            rows = [r for r in csv.DictReader(f) if int(r["frames"]) <= frames]
+        self._rewrite(rows)
+
+    def _rewrite(self, rows) -> None:
+        tmp = self.path.with_suffix(".tmp")
+        with tmp.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=self.columns)
+            writer.writeheader()
+            writer.writerows(rows)
+        os.replace(tmp, self.path)
+
+    def append(self, row: dict) -> None:
+        new = not self.path.exists()
+        with self.path.open("a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=self.columns)
+            if new:
+                writer.writeheader()
+            writer.writerow({k: row.get(k, "") for k in self.columns})
+
+
+def save_atomic(obj, path: Path) -> None:
+    """torch.save to a temporary file, then rename: a kill never leaves half a file."""
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def write_json_atomic(data: dict, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def _rng_state() -> dict:
+    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+
+
+def _set_rng_state(state: dict) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+
+
+def seed_everything(seed: int, deterministic: bool) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    if deterministic:
+        torch.use_deterministic_algorithms(True)
+
+
+# ---------------------------------------------------------------------------- loggers
+def make_logger(cfg: DictConfig, run_dir: Path):
+    """TorchRL's WandbLogger (offline unless logger.mode=online), CSVLogger, or None."""
+    name = cfg.logger.name
+    if name == "none":
+        return None
+    if name == "csv":
+        from torchrl.record.loggers import CSVLogger
+
+        return CSVLogger(exp_name=str(cfg.run_name), log_dir=str(run_dir / "csv"))
+    from torchrl.record.loggers import WandbLogger
+
+    mode = str(cfg.logger.get("mode", "offline"))
+    check_choice("logger.mode", mode, ("offline", "online"))
+    os.environ.setdefault("WANDB_SILENT", "true")
+    return WandbLogger(
+        exp_name=str(cfg.run_name),
+        offline=mode == "offline",
+        save_dir=str(run_dir),
+        project=str(cfg.logger.project),
+        group=str(cfg.run_group),
+        id=str(cfg.run_name).replace("/", "-") + f"-{abs(hash(str(run_dir))) % 10**8}",
+        resume="allow",
+        config=OmegaConf.to_container(cfg, resolve=True),
+        log_env_packages=False,
+    )
+
+
+# ---------------------------------------------------------------------------- the run
+def metric_columns(term_names) -> list[str]:
+    return (
+        ["frames", "wall_time_s", "fps", "episodes", "train_return", "train_normalized_return"]
+        + [f"train_{t}" for t in term_names]
+        + ["eval_return", "eval_normalized_return", "eval_return_std", "eval_success_rate",
+           "eval_forward_speed"]
+        + ["loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"]
+    )
+
+
+def run_training(cfg: DictConfig, run_dir: str | Path) -> dict:
+    """Train per cfg in run_dir (created if needed); return the results dict."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    validate(cfg)
+    _attach_file_log(run_dir)
+    results_path = run_dir / RESULTS
+    ckpt_path = run_dir / CHECKPOINT
+    config_path = run_dir / CONFIG
+
+    # --- a folder that already holds a run: same config, then skip or resume
+    if config_path.exists():
+        if cfg.resume == "never":
+            raise ConfigError(f"{run_dir} already holds a run and resume=never; pick another hydra.run.dir")
+        saved = OmegaConf.load(config_path)
+        diff = _differences(_comparable(saved), _comparable(cfg))
+        if diff:
+            raise ConfigError(
+                f"{run_dir} holds a run with a different config; refusing to resume it. "
+                f"Differences (saved -> now): {'; '.join(diff)}. Use another hydra.run.dir."
+            )
+        if results_path.exists():
+            log.info("%s is complete (results.json present): nothing to do", run_dir)
+            return json.loads(results_path.read_text())
+    else:
+        config_path.write_text(OmegaConf.to_yaml(cfg, resolve=True))
+
+    device = resolve_device(cfg.device)
+    seed_everything(int(cfg.seed), bool(cfg.deterministic))
+    env = build_env(cfg, num_envs=int(cfg.num_envs), seed=int(cfg.seed), terrain=cfg.terrain, device=device)
+    base = env.base_env
+    controller = env.transform[0]
+    terms = list(base.term_names)
+    env.append_transform(RewardSum(in_keys=["reward"], out_keys=["episode_reward"]))
+    env.append_transform(EpisodeTermSums(terms))
+    eval_env = build_env(cfg, num_envs=int(cfg.eval.episodes), seed=int(cfg.seed), terrain=cfg.terrain,
+                         device=device)
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    action_dim = env.action_spec.shape[-1]
+    sac = make_sac(cfg.algo, obs_dim=obs_dim, action_dim=action_dim, gamma=float(cfg.algo.gamma), device=device)
+    replay = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(int(cfg.algo.buffer_size), device=device),
+        batch_size=int(cfg.algo.batch_size),
+    )
+    mirror = None
+    if base.is_biped:
+        mirror = mirror_indices(cfg.task, controller.kind, str(cfg.obs.name))
+
+    bound = upper_bound(base.control_hz)
+    metrics = MetricsFile(run_dir / METRICS, metric_columns(terms))
+    frames, wall_offset = 0, 0.0
+    if ckpt_path.exists():
+        state = torch.load(ckpt_path, map_location=device, weights_only=False)
+        sac.load_state_dict(state["sac"])
+        if "replay" in state:
+            replay.load_state_dict(state["replay"])
+        _set_rng_state(state["rng"])
+        base._episode[:] = state["train_episodes"]
+        frames, wall_offset = int(state["frames"]), float(state["wall_time_s"])
+        metrics.truncate_after(frames)
+        log.info("resuming %s from frame %d", run_dir, frames)
+    elif metrics.path.exists():
+        metrics.truncate_after(0)
+
+    logger = make_logger(cfg, run_dir)
+    total = int(cfg.total_frames)
+    warmup = int(cfg.algo.warmup_frames)
+    collector = None
+    if frames < total:
+        collector = Collector(
+            env,
+            sac.policy,
+            frames_per_batch=int(cfg.frames_per_batch) * int(cfg.num_envs),
+            total_frames=total - frames,
+            init_random_frames=max(0, warmup - frames),
+            device=device,
+            auto_register_policy_transforms=False,  # the policy reads only "observation"
+        )
+    eval_seed = int(cfg.seed) + int(cfg.eval.seed_offset)
+    next_eval = (frames // cfg.eval.interval + 1) * cfg.eval.interval
+    next_ckpt = (frames // cfg.checkpoint.interval + 1) * cfg.checkpoint.interval
+    last_ckpt_frames = frames if ckpt_path.exists() else None
+    start = time.perf_counter() - wall_offset
+    bar = tqdm(total=total, initial=frames, disable=not cfg.progress, unit="frame",
+               desc=str(cfg.run_name), dynamic_ncols=True, mininterval=1.0)
+    latest_eval = float("nan")
+
+    def checkpoint():
+        nonlocal last_ckpt_frames
+        state = {
+            "frames": frames,
+            "wall_time_s": time.perf_counter() - start,
+            "sac": sac.state_dict(),
+            "rng": _rng_state(),
+            "train_episodes": base._episode.copy(),
+            "config": OmegaConf.to_container(cfg, resolve=True),
+        }
+        if cfg.checkpoint.replay_buffer:
+            state["replay"] = replay.state_dict()
+        save_atomic(state, ckpt_path)
+        last_ckpt_frames = frames
+
+    for batch in collector or []:
+        batch = batch.reshape(-1)
+        n = batch.numel()
+        frames += n
+        stored = batch.select(*REPLAY_KEYS)
+        replay.extend(stored)
+        if mirror is not None:
+            replay.extend(mirror_transition(stored, *mirror))
+
+        losses = {}
+        if frames > warmup:
+            sums = None
+            steps = max(1, int(round(float(cfg.algo.utd_ratio) * n)))
+            for _ in range(steps):
+                out = sac_update(sac, replay.sample().to(device))
+                sums = out if sums is None else {k: sums[k] + v for k, v in out.items()}
+            losses = {k: float(v) / steps for k, v in sums.items()}
+            bad = [k for k, v in losses.items() if not np.isfinite(v)]
+            if bad:
+                msg = (f"non-finite {', '.join(bad)} at frame {frames}; stopped. "
+                       f"Last good checkpoint: {'frame ' + str(last_ckpt_frames) if last_ckpt_frames is not None else 'none'} "
+                       f"({ckpt_path}), kept unchanged.")
+                log.error(msg)
+                bar.close()
+                collector.shutdown()
+                raise TrainingError(msg)
+
+        wall = time.perf_counter() - start
+        row = {"frames": frames, "wall_time_s": round(wall, 3), "fps": round(frames / max(wall, 1e-9), 2), **losses}
+        done = batch["next", "done"].squeeze(-1)
+        if done.any():
+            returns = batch["next", "episode_reward"][done].squeeze(-1)
+            row.update(episodes=int(done.sum()), train_return=float(returns.mean()),
+                       train_normalized_return=float(returns.mean()) / bound)
+            for t in terms:
+                row[f"train_{t}"] = float(batch["next", "episode_terms", t][done].mean())
+        if frames >= next_eval:
+            eval_env.set_seed(eval_seed)  # the same evaluation terrains every time
+            ev = evaluate(sac.policy, eval_env, int(cfg.eval.episodes))
+            latest_eval = ev["return_mean"]
+            row.update(eval_return=ev["return_mean"], eval_normalized_return=ev["normalized_return_mean"],
+                       eval_return_std=ev["return_std"], eval_success_rate=ev["success_rate"],
+                       eval_forward_speed=ev["forward_speed_mean"])
+            next_eval += cfg.eval.interval
+        metrics.append(row)
+        if logger is not None:
+            for key, value in row.items():
+                if key != "frames" and value != "":
+                    logger.log_scalar(key, value, step=frames)
+        if frames >= next_ckpt or frames >= total:
+            checkpoint()
+            next_ckpt += cfg.checkpoint.interval
+        bar.update(n)
+        bar.set_postfix(fps=f"{row['fps']:.0f}", eval_return=f"{latest_eval:.1f}")
+    bar.close()
+    if collector is not None:
+        collector.shutdown()
+
+    # --- final evaluation on fresh terrain
+    eval_env.set_seed(eval_seed + 1)
+    final = evaluate(sac.policy, eval_env, int(cfg.eval.final_episodes))
+    results = {**identity(cfg), **{k: v for k, v in final.items() if not isinstance(v, list)},
+               "wall_time_s": round(time.perf_counter() - start, 2)}
+    write_json_atomic(results, results_path)
+    if logger is not None:
+        for key in ("success_rate", "normalized_return_mean", "normalized_return_std"):
+            logger.log_scalar(f"final/{key}", results[key], step=frames)
+        if hasattr(logger, "experiment"):
+            logger.experiment.finish()
+    log.info("final: success %.0f%%, normalized return %.3f ± %.3f over %d episodes",
+             100 * results["success_rate"], results["normalized_return_mean"],
+             results["normalized_return_std"], results["episodes"])
+    return results
+
+
+def _attach_file_log(run_dir: Path) -> None:
+    """Also write muscoord's log lines to <run_dir>/train.log."""
+    path = str(run_dir / "train.log")
+    root = logging.getLogger("muscoord")
+    root.setLevel(logging.INFO)
+    if not any(getattr(h, "baseFilename", None) == os.path.abspath(path) for h in root.handlers):
+        handler = logging.FileHandler(path)
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+        root.addHandler(handler)
+
+
+def load_policy(run_dir: str | Path, device="cpu"):
+    """(config, policy) of a run folder's last checkpoint."""
+    run_dir = Path(run_dir)
+    if not (run_dir / CONFIG).exists() or not (run_dir / CHECKPOINT).exists():
+        raise ConfigError(f"{run_dir} is not a run folder with {CONFIG} and {CHECKPOINT}")
+    cfg = OmegaConf.load(run_dir / CONFIG)
+    probe = build_env(cfg, num_envs=1, seed=0, device=device)
+    sac = make_sac(cfg.algo, obs_dim=probe.observation_spec["observation"].shape[-1],
+                   action_dim=probe.action_spec.shape[-1], gamma=float(cfg.algo.gamma), device=device)
+    state = torch.load(run_dir / CHECKPOINT, map_location=device, weights_only=False)
+    sac.load_state_dict(state["sac"])
+    return cfg, sac.policy, int(state["frames"])
+
+
+def random_policy(env):
+    """Uniform random actions in [-1, 1]^d_a: the baseline of a policy that learnt nothing."""
+    def act(td: TensorDictBase) -> TensorDictBase:
+        return env.rand_action(td)
+    return act
