@@ -1,0 +1,73 @@
+"""Re-evaluate a saved policy: `python -m runners.evaluate run=<run dir> [episodes=100]
+[terrain=uneven|flat] [seed=S] [stochastic=false] [out=<file>]`.
+
+Loads <run dir>/config.yaml and checkpoint.pt, runs the deterministic policy (or the
+stochastic one with stochastic=true) for `episodes` episodes on fresh terrain drawn
+from `seed` (default: the run's seed + eval.seed_offset + 2, terrain no training or
+evaluation episode saw), and writes the fields of results.json to `out` (default
+<run dir>/evaluation.json).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from muscoord.config import ConfigError
+from muscoord.evaluation import evaluate
+from muscoord.make import TERRAINS, build_env
+from muscoord.training import identity, load_policy, write_json_atomic
+
+USAGE = __doc__
+
+
+def parse_overrides(argv: list[str]) -> dict:
+    args = {}
+    for item in argv:
+        if item in ("-h", "--help"):
+            print(USAGE)
+            sys.exit(0)
+        if "=" not in item:
+            raise ConfigError(f"argument {item!r} is not key=value; usage:\n{USAGE}")
+        key, value = item.split("=", 1)
+        args[key] = value
+    allowed = {"run", "episodes", "terrain", "seed", "stochastic", "out", "device"}
+    unknown = sorted(set(args) - allowed)
+    if unknown:
+        raise ConfigError(f"unknown arguments {unknown}; allowed: {', '.join(sorted(allowed))}")
+    if "run" not in args:
+        raise ConfigError(f"run=<run dir> is required; usage:\n{USAGE}")
+    return args
+
+
+def main(argv=None) -> dict:
+    try:
+        args = parse_overrides(sys.argv[1:] if argv is None else argv)
+        run_dir = Path(args["run"])
+        cfg, policy, frames = load_policy(run_dir, device=args.get("device", "cpu"))
+        episodes = int(args.get("episodes", cfg.eval.final_episodes))
+        terrain = args.get("terrain", cfg.terrain)
+        if terrain not in TERRAINS:
+            raise ConfigError(f"unknown terrain {terrain!r}; allowed: {', '.join(TERRAINS)}")
+        seed = int(args.get("seed", int(cfg.seed) + int(cfg.eval.seed_offset) + 2))
+        stochastic = str(args.get("stochastic", "false")).lower() in ("1", "true", "yes")
+        if episodes < 1:
+            raise ConfigError(f"episodes must be >= 1, got {episodes}")
+    except (ConfigError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    env = build_env(cfg, num_envs=min(episodes, int(cfg.eval.episodes)), seed=seed, terrain=terrain,
+                    device=args.get("device", "cpu"))
+    result = evaluate(policy, env, episodes, deterministic=not stochastic)
+    out = {**identity(cfg), **{k: v for k, v in result.items() if not isinstance(v, list)},
+           "trained_frames": frames, "terrain": terrain, "eval_seed": seed, "stochastic": stochastic}
+    path = Path(args.get("out", run_dir / "evaluation.json"))
+    write_json_atomic(out, path)
+    print(f"{path}: success {100 * out['success_rate']:.0f}%, normalized return "
+          f"{out['normalized_return_mean']:.3f} ± {out['normalized_return_std']:.3f} "
+          f"over {out['episodes']} episodes")
+    return out
+
+
+if __name__ == "__main__":
+    main()
