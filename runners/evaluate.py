@@ -1,11 +1,13 @@
 """Re-evaluate a saved policy: `python -m runners.evaluate run=<run dir> [episodes=100]
-[terrain=uneven|flat] [seed=S] [stochastic=false] [out=<file>]`.
+[terrain=uneven|flat] [seed=S] [stochastic=false] [policy=trained|random] [out=<file>]`.
 
 Loads <run dir>/config.yaml and checkpoint.pt, runs the deterministic policy (or the
 stochastic one with stochastic=true) for `episodes` episodes on fresh terrain drawn
 from `seed` (default: the run's seed + eval.seed_offset + 2, terrain no training or
 evaluation episode saw), and writes the fields of results.json to `out` (default
-<run dir>/evaluation.json).
+<run dir>/evaluation.json). policy=random acts uniformly at random on the same
+terrain: the baseline of a policy that learnt nothing (default out:
+<run dir>/evaluation_random.json).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from pathlib import Path
 from muscoord.config import ConfigError
 from muscoord.evaluation import evaluate
 from muscoord.make import TERRAINS, build_env
-from muscoord.training import identity, load_policy, write_json_atomic
+from muscoord.training import identity, load_policy, random_policy, write_json_atomic
 
 USAGE = __doc__
 
@@ -31,7 +33,7 @@ def parse_overrides(argv: list[str]) -> dict:
             raise ConfigError(f"argument {item!r} is not key=value; usage:\n{USAGE}")
         key, value = item.split("=", 1)
         args[key] = value
-    allowed = {"run", "episodes", "terrain", "seed", "stochastic", "out", "device"}
+    allowed = {"run", "episodes", "terrain", "seed", "stochastic", "out", "device", "policy"}
     unknown = sorted(set(args) - allowed)
     if unknown:
         raise ConfigError(f"unknown arguments {unknown}; allowed: {', '.join(sorted(allowed))}")
@@ -53,15 +55,22 @@ def main(argv=None) -> dict:
         stochastic = str(args.get("stochastic", "false")).lower() in ("1", "true", "yes")
         if episodes < 1:
             raise ConfigError(f"episodes must be >= 1, got {episodes}")
+        which = args.get("policy", "trained")
+        if which not in ("trained", "random"):
+            raise ConfigError(f"unknown policy {which!r}; allowed: trained, random")
     except (ConfigError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     env = build_env(cfg, num_envs=min(episodes, int(cfg.eval.episodes)), seed=seed, terrain=terrain,
                     device=args.get("device", "cpu"))
+    if which == "random":
+        policy = random_policy(env)
     result = evaluate(policy, env, episodes, deterministic=not stochastic)
     out = {**identity(cfg), **{k: v for k, v in result.items() if not isinstance(v, list)},
-           "trained_frames": frames, "terrain": terrain, "eval_seed": seed, "stochastic": stochastic}
-    path = Path(args.get("out", run_dir / "evaluation.json"))
+           "trained_frames": frames, "terrain": terrain, "eval_seed": seed, "stochastic": stochastic,
+           "policy": which}
+    default = "evaluation.json" if which == "trained" else "evaluation_random.json"
+    path = Path(args.get("out", run_dir / default))
     write_json_atomic(out, path)
     print(f"{path}: success {100 * out['success_rate']:.0f}%, normalized return "
           f"{out['normalized_return_mean']:.3f} ± {out['normalized_return_std']:.3f} "
