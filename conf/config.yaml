@@ -8,6 +8,7 @@ defaults:
   - algo: sac
   - logger: wandb
   - _self_
+  - experiment: null        # experiment=monoped_grid | biped_grid | smoke_grid (multiruns)
 
 freq: 5                     # control frequency ν_c in Hz: any divisor of 600 (study: 20, 10, 5, 3)
 seed: 0

@@ -26,7 +26,8 @@ Per control step the env
   `reward` and each `reward_terms` entry [num_envs, 1], `forward_velocity` (m/s, mean
   over the period), `unstable`, and with `record_substeps` the trace
   `substeps/{joint_angle, joint_velocity, joint_torque}` [num_envs, N_step, n_joints]
-  (biped also `substeps/ground_contact` [num_envs, N_step, 2], left and right shank).
+  (biped also `substeps/ground_contact` [num_envs, N_step, 2], left and right shank), and
+  `substeps/qpos` [num_envs, N_step, nq], MuJoCo's full qpos after each substep (rendering).
 
 A simulation that goes unstable (a MuJoCo warning, an error, or a non-finite state)
 ends its episode as terminated with `unstable` set, its outputs zeroed; the other
@@ -131,6 +132,8 @@ class LeggedEnv(EnvBase):
         self._record = {
             "sensordata": np.empty((num_envs, self.n_step, body.model.nsensordata))
         }
+        if self.record_substeps:  # the full pose after each substep, for rendering
+            self._record["qpos"] = np.empty((num_envs, self.n_step, body.model.nq))
 
         self._seed = int(seed)
         self._episode = np.zeros(num_envs, dtype=np.int64)
@@ -193,6 +196,7 @@ class LeggedEnv(EnvBase):
                 k: Unbounded((B, self.n_step, nj), dtype=torch.float32, device=dev)
                 for k in SUBSTEP_KEYS
             }
+            substeps["qpos"] = Unbounded((B, self.n_step, self.body.model.nq), dtype=torch.float32, device=dev)
             if self.is_biped:
                 legs = len(self.legs)
                 substeps["ground_contact"] = Binary(
@@ -311,7 +315,7 @@ class LeggedEnv(EnvBase):
         warnings_before = self.batch.warning[..., 0].sum(-1)
         unstable = np.zeros(B, dtype=bool)
         try:
-            self.batch.rollout(N, control=control, record=("sensordata",), out=self._record)
+            self.batch.rollout(N, control=control, record=tuple(self._record), out=self._record)
         except mjbatch.SimulationError as err:
             unstable[err.ids] = True
         trace = self._record["sensordata"]
@@ -378,6 +382,7 @@ class LeggedEnv(EnvBase):
                 "joint_angle": self._tensor(angle),
                 "joint_velocity": self._tensor(trace[:, :, s["velocity"]]),
                 "joint_torque": self._tensor(torque),
+                "qpos": self._tensor(self._record["qpos"]),
             }
             if self.is_biped:
                 substeps["ground_contact"] = self._tensor(contact, torch.bool)

@@ -8,9 +8,11 @@ checkpoint (resume=auto), or skips a finished run.
 
 from __future__ import annotations
 
+import os
 import sys
 
 import hydra
+import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
@@ -18,9 +20,22 @@ from muscoord.config import CONF_DIR, ConfigError
 from muscoord.training import TrainingError, run_training
 
 
+def torch_threads(launcher) -> int:
+    """Threads per run: the cores divided among parallel joblib jobs, a submitit task's
+    cpus_per_task, or every core for a single run."""
+    cores = os.cpu_count() or 1
+    if launcher.get("n_jobs") not in (None, -1):
+        return max(1, cores // int(launcher.n_jobs))
+    if launcher.get("cpus_per_task"):
+        return int(launcher.cpus_per_task)
+    return cores
+
+
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
 def main(cfg: DictConfig) -> float:
-    run_dir = HydraConfig.get().runtime.output_dir
+    hydra_cfg = HydraConfig.get()
+    run_dir = hydra_cfg.runtime.output_dir
+    torch.set_num_threads(torch_threads(hydra_cfg.launcher))
     try:
         results = run_training(cfg, run_dir)
     except (ConfigError, TrainingError) as err:

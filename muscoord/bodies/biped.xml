@@ -12,12 +12,18 @@
           rgba="0.8 0.6 0.4 1"/>
     <position ctrllimited="false" forcelimited="false" kp="0" kv="0"/>
   </default>
+  <visual>
+    <headlight ambient="0.4 0.4 0.4" diffuse="0.7 0.7 0.7" specular="0.1 0.1 0.1"/>
+  </visual>
   <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.6 0.75 0.9" rgb2="0.2 0.3 0.4" width="32" height="512"/>
+    <texture name="checker" type="2d" builtin="checker" rgb1="0.55 0.6 0.5" rgb2="0.45 0.5 0.4" width="64" height="64"/>
+    <material name="ground" texture="checker" texrepeat="170 2"/>
     <hfield name="terrain" nrow="2" ncol="4251" size="42.5 0.5 0.03 0.1"/>
   </asset>
   <worldbody>
     <light name="sun" directional="true" pos="0 0 5" dir="0 0 -1"/>
-    <geom name="ground" type="hfield" hfield="terrain" pos="37.5 0 0" rgba="0.8 0.9 0.8 1"
+    <geom name="ground" type="hfield" hfield="terrain" pos="37.5 0 0" material="ground"
           friction="0.9 0.005 0.0001"/>
     <body name="torso" pos="0 0 1.25">
       <camera name="track" mode="trackcom" pos="0 -3 0" xyaxes="1 0 0 0 0 1"/>

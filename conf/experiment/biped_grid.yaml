@@ -1,0 +1,14 @@
+# @package _global_
+# The biped grid of SPEC §8: 6 controllers x 3 frequencies x 2 conditions x 5 seeds = 180 runs.
+#   python -m runners.train -m experiment=biped_grid hydra/launcher=joblib
+defaults:
+  - override /task: biped
+
+hydra:
+  mode: MULTIRUN
+  sweeper:
+    params:
+      controller: mc,mo,fi200,fi300,fi600,fi900
+      freq: 10,5,3
+      obs: nominal,substituted
+      seed: 0,1,2,3,4

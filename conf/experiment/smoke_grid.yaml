@@ -1,0 +1,30 @@
+# @package _global_
+# A tiny grid to try the machinery: 2 controllers x 2 frequencies x 2 seeds = 8 runs of
+# 400 control steps each (minutes in all). Not a result.
+#   python -m runners.train -m experiment=smoke_grid hydra/launcher=joblib
+defaults:
+  - override /task: monoped
+  - override /logger: none
+
+total_frames: 400
+frames_per_batch: 50
+progress: false
+algo:
+  warmup_frames: 200
+eval:
+  interval: 200
+  episodes: 2
+  final_episodes: 4
+checkpoint:
+  interval: 200
+
+hydra:
+  mode: MULTIRUN
+  sweep:
+    dir: outputs/smoke
+  sweeper:
+    params:
+      controller: mc,fi300
+      freq: 20,10
+      obs: nominal
+      seed: 0,1

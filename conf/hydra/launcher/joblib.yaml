@@ -1,0 +1,15 @@
+# Parallel runs on one machine (hydra-joblib-launcher). Each job gets
+# cpu_count / n_jobs torch threads (runners.train reads n_jobs), so jobs do not
+# oversubscribe the cores. Change with hydra.launcher.n_jobs=K.
+_target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
+n_jobs: 2                   # concurrent runs; one per core is right for 1-env runs
+backend: null
+prefer: processes
+require: null
+verbose: 0
+timeout: null
+pre_dispatch: 2*n_jobs
+batch_size: auto
+temp_folder: null
+max_nbytes: null
+mmap_mode: r
