@@ -34,15 +34,22 @@ def grid_jobs(experiment: str, overrides=()) -> list[list[str]]:
     return [list(job) for batch in batches for job in batch]
 
 
-def job_folder(experiment: str, job: list[str]) -> Path:
-    """The folder a grid job writes: hydra.sweep.dir / hydra.sweep.subdir, resolved."""
+def job_folders(experiment: str, jobs) -> list[Path]:
+    """The folder each grid job writes: hydra.sweep.dir / hydra.sweep.subdir, resolved."""
+    folders = []
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose("config", overrides=[f"experiment={experiment}", *job], return_hydra_config=True)
-    sweep = OmegaConf.to_container(cfg.hydra.sweep, resolve=False)
-    with open_dict(cfg):
-        del cfg["hydra"]
-        cfg["_sweep"] = sweep  # resolve the hydra-relative paths against the job's config
-    return Path(str(cfg._sweep.dir)) / str(cfg._sweep.subdir)
+        for job in jobs:
+            cfg = compose("config", overrides=[f"experiment={experiment}", *job], return_hydra_config=True)
+            sweep = OmegaConf.to_container(cfg.hydra.sweep, resolve=False)
+            with open_dict(cfg):
+                del cfg["hydra"]
+                cfg["_sweep"] = sweep  # resolve the hydra-relative paths against the job's config
+            folders.append(Path(str(cfg._sweep.dir)) / str(cfg._sweep.subdir))
+    return folders
+
+
+def job_folder(experiment: str, job: list[str]) -> Path:
+    return job_folders(experiment, [job])[0]
 
 
 def experiments() -> list[str]:

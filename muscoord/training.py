@@ -266,7 +266,16 @@ def run_training(cfg: DictConfig, run_dir: str | Path) -> dict:
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     validate(cfg)
-    _attach_file_log(run_dir)
+    handler = _attach_file_log(run_dir)
+    try:
+        return _run(cfg, run_dir)
+    finally:
+        if handler is not None:
+            logging.getLogger("muscoord").removeHandler(handler)
+            handler.close()
+
+
+def _run(cfg: DictConfig, run_dir: Path) -> dict:
     results_path = run_dir / RESULTS
     ckpt_path = run_dir / CHECKPOINT
     config_path = run_dir / CONFIG
@@ -438,15 +447,20 @@ def run_training(cfg: DictConfig, run_dir: str | Path) -> dict:
     return results
 
 
-def _attach_file_log(run_dir: Path) -> None:
-    """Also write muscoord's log lines to <run_dir>/train.log."""
-    path = str(run_dir / "train.log")
-    root = logging.getLogger("muscoord")
-    root.setLevel(logging.INFO)
-    if not any(getattr(h, "baseFilename", None) == os.path.abspath(path) for h in root.handlers):
-        handler = logging.FileHandler(path)
-        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
-        root.addHandler(handler)
+def _attach_file_log(run_dir: Path) -> logging.Handler | None:
+    """Also write muscoord's log lines to <run_dir>/train.log, unless Hydra already does.
+
+    Returns the handler to detach when the run ends (launchers reuse processes).
+    """
+    path = os.path.abspath(run_dir / "train.log")
+    loggers = [logging.getLogger(), logging.getLogger("muscoord")]
+    logging.getLogger("muscoord").setLevel(logging.INFO)
+    if any(getattr(h, "baseFilename", None) == path for lg in loggers for h in lg.handlers):
+        return None
+    handler = logging.FileHandler(path)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+    logging.getLogger("muscoord").addHandler(handler)
+    return handler
 
 
 def load_policy(run_dir: str | Path, device="cpu"):

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from muscoord.config import ConfigError
-from muscoord.grid import experiments, grid_jobs, job_folder
+from muscoord.grid import experiments, grid_jobs, job_folders
 
 
 def status(folder: Path) -> str:
@@ -44,8 +44,8 @@ def main(argv=None) -> None:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     counts = {"done": 0, "partial": 0, "pending": 0}
-    for job in jobs:
-        folder = job_folder(name, [*args.overrides, *job]) if args.overrides else job_folder(name, job)
+    folders = job_folders(name, [[*args.overrides, *job] for job in jobs])
+    for job, folder in zip(jobs, folders):
         state = status(folder)
         counts[state.split()[0]] += 1
         if not args.summary:

@@ -1,0 +1,16 @@
+"""The report of a sweep: `python -m runners.report <dirs> [--out DIR]`.
+
+    from muscoord.report import build_report
+    summary = build_report(["outputs/sweeps"])      # writes outputs/sweeps/report/
+    print(summary.out, summary.line())
+
+Modules, one idea each: collect (find and load run folders), grid (row/column order,
+missing grid points, missing.md), tables (pooled mean ± std and success tables),
+stats (IQM, bootstrap CIs, probability of improvement), robust (those per cell ->
+statistics.md/.csv), curves (learning-curve figures), build (the report folder).
+"""
+
+from muscoord.report.build import NoRunsError, Summary, build_report
+from muscoord.report.collect import Run, find_runs
+
+__all__ = ["NoRunsError", "Run", "Summary", "build_report", "find_runs"]

@@ -1,0 +1,145 @@
+"""The experiment grid: the order of rows and columns, and what a partial grid lacks.
+
+Rows are (freq, condition): frequency descending, then conditions in SPEC order
+(nominal, delayed, partial, delayed_partial, substituted; others after, by name).
+Columns are controllers: MC MO FI200 FI300 FI600 FI900, then any other seen (FI<k> by k).
+The inferred grid of a task is the product of the controllers, frequencies, conditions
+and seeds seen in it; `missing_cells` lists the points of it with no run folder.
+"""
+
+from __future__ import annotations
+
+import itertools
+import re
+from collections import Counter
+
+from muscoord.report.collect import Run
+
+CONDITIONS = ("nominal", "delayed", "partial", "delayed_partial", "substituted")
+CONTROLLERS = ("mc", "mo", "fi200", "fi300", "fi600", "fi900")
+TASKS = ("monoped", "biped")
+
+
+def controller_key(tag: str) -> tuple:
+    if tag in CONTROLLERS:
+        return (0, CONTROLLERS.index(tag), "")
+    match = re.fullmatch(r"fi(\d+(?:\.\d+)?)", tag)
+    return (1, float(match.group(1)), "") if match else (2, 0.0, tag)
+
+
+def condition_key(obs: str) -> tuple:
+    return (CONDITIONS.index(obs), "") if obs in CONDITIONS else (len(CONDITIONS), obs)
+
+
+def task_key(task: str) -> tuple:
+    return (TASKS.index(task), "") if task in TASKS else (len(TASKS), task)
+
+
+def label(controller: str) -> str:
+    """Column label of a controller tag: mc -> MC, fi300 -> FI300."""
+    return controller.upper()
+
+
+def row_label(freq: int, obs: str) -> str:
+    return f"{freq} Hz {obs}"
+
+
+def tasks(runs: list[Run]) -> list[str]:
+    return sorted({r.task for r in runs}, key=task_key)
+
+
+def columns(runs: list[Run]) -> list[str]:
+    """The six SPEC controllers, then any other seen in `runs`."""
+    return sorted(set(CONTROLLERS) | {r.controller for r in runs}, key=controller_key)
+
+
+def freqs(runs: list[Run]) -> list[int]:
+    return sorted({r.freq for r in runs}, reverse=True)
+
+
+def conditions(runs: list[Run]) -> list[str]:
+    return sorted({r.obs for r in runs}, key=condition_key)
+
+
+def rows(runs: list[Run]) -> list[tuple[int, str]]:
+    """(freq, condition) rows: every frequency seen x every condition seen."""
+    return [(f, c) for f in freqs(runs) for c in conditions(runs)]
+
+
+def missing_cells(runs: list[Run]) -> list[tuple]:
+    """(task, freq, obs, controller, seed) of each task's inferred grid without a run folder."""
+    out = []
+    for task in tasks(runs):
+        mine = [r for r in runs if r.task == task]
+        have = {(r.freq, r.obs, r.controller, r.seed) for r in mine}
+        ctrls = sorted({r.controller for r in mine}, key=controller_key)
+        seeds = sorted({r.seed for r in mine})
+        for (freq, obs), ctrl, seed in itertools.product(rows(mine), ctrls, seeds):
+            if (freq, obs, ctrl, seed) not in have:
+                out.append((task, freq, obs, ctrl, seed))
+    return out
+
+
+def duplicates(runs: list[Run]) -> list[list[Run]]:
+    """Groups of run folders with the same (task, freq, obs, controller, seed)."""
+    count = Counter(r.cell + (r.seed,) for r in runs)
+    groups = {}
+    for r in runs:
+        if count[r.cell + (r.seed,)] > 1:
+            groups.setdefault(r.cell + (r.seed,), []).append(r)
+    return list(groups.values())
+
+
+def budgets(runs: list[Run]) -> list[int]:
+    """The distinct total_frames of the runs (more than one: tables mix budgets)."""
+    return sorted({r.total_frames for r in runs if r.total_frames is not None})
+
+
+def missing_markdown(runs: list[Run]) -> str:
+    """missing.md: unfinished and failed runs, grid points with no run folder, warnings."""
+    lines = ["# Missing and failed runs", ""]
+    open_runs = [r for r in runs if not r.finished]
+    lines += [f"## Runs without results.json ({len(open_runs)})", ""]
+    if open_runs:
+        lines += ["| task | freq | condition | controller | seed | status | last frame | of | error | folder |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for r in open_runs:
+            error = (r.error or "").replace("|", "\\|")
+            last = "no rows" if r.last_frame is None else str(r.last_frame)
+            lines.append(f"| {r.task} | {r.freq} Hz | {r.obs} | {label(r.controller)} | {r.seed} | {r.status} "
+                         f"| {last} | {r.total_frames or '?'} | {error} | `{r.path}` |")
+    else:
+        lines.append("None: every run folder found holds results.json.")
+    gaps = missing_cells(runs)
+    lines += ["", f"## Grid points with no run folder ({len(gaps)})", "",
+              "The grid of a task is inferred as the product of the controllers, frequencies, "
+              "conditions and seeds seen in that task's runs; points of a larger planned grid "
+              "that no run of that task mentions cannot be inferred.", ""]
+    for task in tasks(runs):
+        mine = [r for r in runs if r.task == task]
+        ctrls = sorted({r.controller for r in mine}, key=controller_key)
+        lines.append(f"- {task}: controllers {', '.join(map(label, ctrls))}; "
+                     f"freqs {', '.join(f'{f} Hz' for f in freqs(mine))}; conditions {', '.join(conditions(mine))}; "
+                     f"seeds {', '.join(str(s) for s in sorted({r.seed for r in mine}))}")
+    lines.append("")
+    if gaps:
+        lines += ["| task | freq | condition | controller | seed |", "|---|---|---|---|---|"]
+        lines += [f"| {t} | {f} Hz | {o} | {label(c)} | {s} |" for t, f, o, c, s in gaps]
+    else:
+        lines.append("None: every point of the inferred grid has a run folder.")
+    warnings = warning_lines(runs)
+    if warnings:
+        lines += ["", "## Warnings", ""] + [f"- {w}" for w in warnings]
+    return "\n".join(lines) + "\n"
+
+
+def warning_lines(runs: list[Run]) -> list[str]:
+    out = []
+    for group in duplicates(runs):
+        r = group[0]
+        out.append(f"{len(group)} run folders for {r.task} {r.freq} Hz {r.obs} {label(r.controller)} seed {r.seed} "
+                   f"(all pooled in the tables): " + ", ".join(f"`{g.path}`" for g in group))
+    if len(budgets(runs)) > 1:
+        out.append(f"runs have different training budgets (total_frames {', '.join(map(str, budgets(runs)))}); "
+                   "the tables pool them: see runs.csv")
+    return out

@@ -1,0 +1,34 @@
+"""Report a sweep: `python -m runners.report outputs/sweeps [more dirs ...] [--out DIR]`.
+
+Collects every training run (a folder with a run's config.yaml) at any depth below the
+given folders and writes tables (Markdown, LaTeX, CSV), robust statistics, learning
+curves and the list of missing or failed runs into DIR (default <first dir>/report);
+DIR/README.md says how to read them. Exit code 2 when a folder is absent or holds no run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from muscoord.report import NoRunsError, build_report
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="python -m runners.report", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("dirs", nargs="+", help="sweep or run folders to collect runs below")
+    parser.add_argument("--out", default=None, help="report folder (default: <first dir>/report)")
+    args = parser.parse_args(argv)
+    try:
+        summary = build_report(args.dirs, args.out)
+    except NoRunsError as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    print(summary.out)
+    print(summary.line())
+    return summary
+
+
+if __name__ == "__main__":
+    main()

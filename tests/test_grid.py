@@ -1,0 +1,63 @@
+"""Issue 4: the experiment grids expand to exactly the SPEC §8 runs."""
+
+import itertools
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from muscoord.grid import grid_jobs, job_folder, job_folders
+
+ROOT = Path(__file__).resolve().parent.parent
+CONTROLLERS = ["mc", "mo", "fi200", "fi300", "fi600", "fi900"]
+SEEDS = ["0", "1", "2", "3", "4"]
+
+
+def members(jobs):
+    return {tuple(sorted(job)) for job in jobs}
+
+
+def product(**axes):
+    keys = sorted(axes)
+    return {tuple(f"{k}={v}" for k, v in zip(keys, values))
+            for values in itertools.product(*(axes[k] for k in keys))}
+
+
+@pytest.mark.parametrize(
+    "experiment,size,axes",
+    [
+        ("monoped_grid", 600, dict(controller=CONTROLLERS, freq=["20", "10", "5", "3"],
+                                   obs=["nominal", "delayed", "partial", "delayed_partial", "substituted"],
+                                   seed=SEEDS)),
+        ("biped_grid", 180, dict(controller=CONTROLLERS, freq=["10", "5", "3"],
+                                 obs=["nominal", "substituted"], seed=SEEDS)),
+        ("smoke_grid", 8, dict(controller=["mc", "fi300"], freq=["20", "10"], obs=["nominal"],
+                               seed=["0", "1"])),
+    ],
+)
+def test_grid_sizes_and_members(experiment, size, axes):
+    jobs = grid_jobs(experiment)
+    assert len(jobs) == size
+    assert members(jobs) == product(**axes)
+
+
+def test_every_smoke_job_has_its_own_folder():
+    folders = job_folders("smoke_grid", grid_jobs("smoke_grid"))
+    assert len(set(folders)) == 8
+    assert folders[0] == Path("outputs/smoke/monoped/nominal/20hz/mc/seed0")
+
+
+def test_biped_grid_uses_the_biped():
+    folder = job_folder("biped_grid", grid_jobs("biped_grid")[0])
+    assert folder.parts[:3] == ("outputs", "sweeps", "biped")
+
+
+def test_grid_listing_cli():
+    proc = subprocess.run([sys.executable, "-m", "runners.grid", "experiment=smoke_grid", "--summary"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "smoke_grid: 8 jobs" in proc.stdout
+    bad = subprocess.run([sys.executable, "-m", "runners.grid", "experiment=nope"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "monoped_grid" in bad.stderr
