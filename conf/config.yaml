@@ -14,7 +14,6 @@ freq: 5                     # control frequency ν_c in Hz: any divisor of 600 (
 seed: 0
 total_frames: 100000        # control steps of training, the same for every controller
 device: auto                # auto: cuda when present, else cpu
-terrain: uneven             # uneven | flat
 num_envs: 1                 # training envs stepped together
 frames_per_batch: 50        # collector batch; then utd_ratio x this many gradient steps
 deterministic: false        # true: deterministic torch kernels (CPU runs are already repeatable)
@@ -25,6 +24,7 @@ eval:
   interval: 5000            # frames between evaluations during training
   episodes: 10              # deterministic episodes per periodic evaluation (batched)
   final_episodes: 100       # episodes of the final evaluation (SPEC §8)
+  final_stochastic: true    # also evaluate the stochastic policy on the same terrains (noise robustness)
   seed_offset: 1000000      # eval terrain seeds: seed + offset, never a training episode's
 
 checkpoint:

@@ -26,18 +26,21 @@ def build_env(
     *,
     num_envs: int = 1,
     seed: int = 0,
-    terrain: str = "uneven",
+    terrain: str | None = None,
     record_substeps: bool = False,
     device: str = "cpu",
 ) -> TransformedEnv:
     """The env of `cfg` (with cfg.task, cfg.controller, cfg.obs, cfg.freq).
 
+    terrain: "uneven" | "flat", or None for the task config's `terrain.flat`.
     Keys of the returned env: `observation`, `action` (normalized, [num_envs, d_a]),
     `("next", "reward")`, `done`, `terminated`, `truncated`,
     `("next", "reward_terms", NAME)`, and with record_substeps `("next", "substeps", K)`.
     """
-    check_choice("terrain", terrain, TERRAINS)
     task = cfg.task
+    if terrain is None:  # the task config decides
+        terrain = "flat" if task.terrain.flat else "uneven"
+    check_choice("terrain", terrain, TERRAINS)
     obs_name = str(cfg.obs.name)
     allowed = list(task.observation_conditions)
     if obs_name not in allowed:

@@ -49,7 +49,7 @@ RESULTS = "results.json"
 CONFIG = "config.yaml"
 
 # Keys a run may change on resume: they do not change what is learnt.
-RESUMABLE_KEYS = ("resume", "progress", "device", "logger", "eval.final_episodes", "hydra")
+RESUMABLE_KEYS = ("resume", "progress", "device", "logger", "eval.final_episodes", "eval.final_stochastic", "hydra")
 
 REPLAY_KEYS = (
     "observation",
@@ -131,6 +131,8 @@ def identity(cfg: DictConfig) -> dict:
     """What identifies a run in tables: task, controller, obs, freq, seed, budget."""
     return {
         "task": str(cfg.task.name),
+        "density": float(cfg.task.density),
+        "mass_scale": float(cfg.task.mass_scale),
         "controller": str(cfg.controller.tag),
         "obs": str(cfg.obs.name),
         "freq": int(cfg.freq),
@@ -294,19 +296,16 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict:
         if results_path.exists():
             log.info("%s is complete (results.json present): nothing to do", run_dir)
             return json.loads(results_path.read_text())
-    else:
-        config_path.write_text(OmegaConf.to_yaml(cfg, resolve=True))
 
     device = resolve_device(cfg.device)
     seed_everything(int(cfg.seed), bool(cfg.deterministic))
-    env = build_env(cfg, num_envs=int(cfg.num_envs), seed=int(cfg.seed), terrain=cfg.terrain, device=device)
+    env = build_env(cfg, num_envs=int(cfg.num_envs), seed=int(cfg.seed), device=device)
     base = env.base_env
     controller = env.transform[0]
     terms = list(base.term_names)
     env.append_transform(RewardSum(in_keys=["reward"], out_keys=["episode_reward"]))
     env.append_transform(EpisodeTermSums(terms))
-    eval_env = build_env(cfg, num_envs=int(cfg.eval.episodes), seed=int(cfg.seed), terrain=cfg.terrain,
-                         device=device)
+    eval_env = build_env(cfg, num_envs=int(cfg.eval.episodes), seed=int(cfg.seed), device=device)
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_dim = env.action_spec.shape[-1]
     sac = make_sac(cfg.algo, obs_dim=obs_dim, action_dim=action_dim, gamma=float(cfg.algo.gamma), device=device)
@@ -314,11 +313,14 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict:
         storage=LazyTensorStorage(int(cfg.algo.buffer_size), device=device),
         batch_size=int(cfg.algo.batch_size),
     )
+    if not config_path.exists():  # written once every part was built: bad values leave no folder behind
+        config_path.write_text(OmegaConf.to_yaml(cfg, resolve=True))
     mirror = None
     if base.is_biped:
         mirror = mirror_indices(cfg.task, controller.kind, str(cfg.obs.name))
 
-    bound = upper_bound(base.control_hz)
+    bound = upper_bound(base.control_hz, float(cfg.task.episode_seconds))
+    body_mass = float(base.body.model.body_mass.sum())
     metrics = MetricsFile(run_dir / METRICS, metric_columns(terms))
     frames, wall_offset = 0, 0.0
     if ckpt_path.exists():
@@ -433,8 +435,14 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict:
     # --- final evaluation on fresh terrain
     eval_env.set_seed(eval_seed + 1)
     final = evaluate(sac.policy, eval_env, int(cfg.eval.final_episodes))
-    results = {**identity(cfg), **{k: v for k, v in final.items() if not isinstance(v, list)},
-               "wall_time_s": round(time.perf_counter() - start, 2)}
+    results = {**identity(cfg), "body_mass_kg": round(body_mass, 4),
+               **{k: v for k, v in final.items() if not isinstance(v, list)}}
+    if cfg.eval.final_stochastic:  # the same terrains, sampled actions: robustness to action noise
+        eval_env.set_seed(eval_seed + 1)
+        noisy = evaluate(sac.policy, eval_env, int(cfg.eval.final_episodes), deterministic=False)
+        for key in ("success_rate", "normalized_return_mean", "normalized_return_std", "forward_speed_mean"):
+            results[f"stochastic_{key}"] = noisy[key]
+    results["wall_time_s"] = round(time.perf_counter() - start, 2)
     write_json_atomic(results, results_path)
     if logger is not None:
         for key in ("success_rate", "normalized_return_mean", "normalized_return_std"):

@@ -48,7 +48,7 @@ def main(argv=None) -> dict:
         run_dir = Path(args["run"])
         cfg, policy, frames = load_policy(run_dir, device=args.get("device", "cpu"))
         episodes = int(args.get("episodes", cfg.eval.final_episodes))
-        terrain = args.get("terrain", cfg.terrain)
+        terrain = args.get("terrain", "flat" if cfg.task.terrain.flat else "uneven")
         if terrain not in TERRAINS:
             raise ConfigError(f"unknown terrain {terrain!r}; allowed: {', '.join(TERRAINS)}")
         seed = int(args.get("seed", int(cfg.seed) + int(cfg.eval.seed_offset) + 2))

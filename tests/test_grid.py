@@ -34,6 +34,10 @@ def product(**axes):
                                  obs=["nominal", "substituted"], seed=SEEDS)),
         ("smoke_grid", 8, dict(controller=["mc", "fi300"], freq=["20", "10"], obs=["nominal"],
                                seed=["0", "1"])),
+        ("mass_sensitivity", 60, {"controller": ["mc", "mo", "fi300", "fi900"],
+                                  "task.density": ["1000", "2000", "4500"], "seed": SEEDS}),
+        ("mass_sensitivity_smoke", 12, {"controller": ["mc", "mo", "fi300", "fi900"],
+                                        "task.density": ["1000", "2000", "4500"], "seed": ["0"]}),
     ],
 )
 def test_grid_sizes_and_members(experiment, size, axes):
@@ -61,3 +65,11 @@ def test_grid_listing_cli():
     bad = subprocess.run([sys.executable, "-m", "runners.grid", "experiment=nope"], cwd=ROOT,
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "monoped_grid" in bad.stderr
+
+
+def test_mass_sensitivity_runs_are_3hz_nominal_and_apart():
+    jobs = [j for j in grid_jobs("mass_sensitivity") if "seed=0" in j and "controller=mc" in j]
+    folders = job_folders("mass_sensitivity", jobs)
+    assert len(set(folders)) == 3
+    assert all("3hz" in f.parts and "nominal" in f.parts for f in folders)
+    assert {f.parts[-2] for f in folders} == {"density1000", "density2000", "density4500"}

@@ -7,13 +7,20 @@ observation_conditions: [nominal, substituted]
 # Left/right mirroring: the joint (and pair) index each one swaps with.
 mirror_joints: [2, 3, 0, 1]
 sim_hz: 600
-density: 4500.0
+density: 4500.0              # kg/m^3 for every body geom: about 78 kg
+mass_scale: 1.0              # multiplies every mass and inertia (relative to density)
+segments:                    # m: Walker2d-v4 geometry without feet; both legs alike
+  torso: {length: 0.4, radius: 0.05}
+  thigh: {length: 0.45, radius: 0.05}
+  shank: {length: 0.5, radius: 0.04}
+init_z: 1.25                 # m: torso-centre height at reset (shank tips 6 cm above z=0)
 friction:
   body: 0.9
   foot: 0.9                  # no foot geoms on the biped: unused
   ground: 0.9
 init_noise: 0.005
 terrain:
+  flat: false                # true: a flat plane (the velocity-tracking plots)
   spacing: 0.02
   max_height: 0.03
   x_min: -5.0

@@ -8,12 +8,20 @@ biarticular: [[hip, knee], [knee, ankle]]
 observation_conditions: [nominal, delayed, partial, delayed_partial, substituted]
 sim_hz: 600                  # simulation rate ν_s (timestep 1/600 s)
 density: 4500.0              # kg/m^3 for every body geom: about 71 kg (4.5 x Hopper)
+mass_scale: 1.0              # multiplies every mass and inertia (relative to density)
+segments:                    # m: Hopper-v4 geometry; lengths along the leg, capsule radii
+  torso: {length: 0.4, radius: 0.05}
+  thigh: {length: 0.45, radius: 0.05}
+  shank: {length: 0.5, radius: 0.04}
+  foot: {back: 0.13, front: 0.26, radius: 0.06}   # from x=-back to x=+front at the ankle
+init_z: 1.25                 # m: torso-centre height at reset (the foot starts 4 cm above z=0)
 friction:                    # sliding friction; MuJoCo takes the larger of a pair
   body: 0.9
   foot: 2.0                  # geoms named foot_geom
   ground: 0.9
 init_noise: 0.005            # U(-a, a) on every qpos and qvel at reset (Hopper-v4)
 terrain:
+  flat: false                # true: a flat plane (the velocity-tracking plots)
   spacing: 0.02              # m between height samples along x
   max_height: 0.03           # m: heights drawn from U(0, max_height)
   x_min: -5.0                # m: start area behind the body

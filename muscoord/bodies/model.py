@@ -1,8 +1,9 @@
 """Compile a body's MJCF with the task config's numbers; draw its terrain.
 
-The XML files beside this module hold the geometry (SPEC §2). What the task config
-sets is applied here through `mujoco.MjSpec` before compiling: geom density and
-friction, and the terrain height field (x extent and sample spacing). For
+The XML files beside this module hold the bodies' structure (SPEC §2). What the task
+config sets is applied here through `mujoco.MjSpec` before compiling: segment lengths
+and radii, start height, geom density (x mass_scale, which scales every mass and
+inertia alike) and friction, and the terrain height field (x extent, sample spacing). For
 `flat=True` the ground is a plane instead of a zero height field: MuJoCo would
 otherwise make one contact per height-field prism under a flat foot, about five
 times slower for the same physics.
@@ -15,6 +16,9 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+
+from muscoord.config import ConfigError
+from muscoord.task import validate_task
 
 BODIES_DIR = Path(__file__).resolve().parent
 
@@ -48,38 +52,68 @@ class BodyModel:
         return len(self.pairs)
 
 
-def _check_positive(name: str, value: float) -> float:
-    if not np.isfinite(value) or value <= 0:
-        raise ValueError(f"task.{name} must be a positive number, got {value!r}")
-    return float(value)
+def _apply_segments(spec, segments, init_z: float) -> None:
+    """Set segment lengths and radii (m) and the start height on the spec.
+
+    Each leg hangs from the torso's bottom: thigh bodies at -torso/2, shank bodies at
+    -thigh, feet (and shank-tip sites) at -shank; capsules run down their segment.
+    """
+    torso, thigh, shank = segments.torso, segments.thigh, segments.shank
+    root = spec.body("torso")
+    root.pos = [0.0, 0.0, init_z]
+    spec.joint("rootz").ref = init_z
+    spec.geom("torso_geom").fromto = [0, 0, torso.length / 2, 0, 0, -torso.length / 2]
+    spec.geom("torso_geom").size = [torso.radius, 0, 0]
+    for body in spec.bodies:
+        name = body.name
+        if name.startswith("thigh"):
+            body.pos = [0.0, 0.0, -torso.length / 2]
+            _capsule(spec.geom(f"{name}_geom"), thigh.length, thigh.radius)
+        elif name.startswith("shank"):
+            body.pos = [0.0, 0.0, -thigh.length]
+            _capsule(spec.geom(f"{name}_geom"), shank.length, shank.radius)
+        elif name.startswith("foot"):
+            foot = segments.foot
+            body.pos = [0.0, 0.0, -shank.length]
+            geom = spec.geom(f"{name}_geom")
+            geom.fromto = [-foot.back, 0, 0, foot.front, 0, 0]
+            geom.size = [foot.radius, 0, 0]
+    for site in spec.sites:
+        if site.name.startswith("tip"):
+            site.pos = [0.0, 0.0, -shank.length]
+
+
+def _capsule(geom, length: float, radius: float) -> None:
+    geom.fromto = [0, 0, 0, 0, 0, -length]
+    geom.size = [radius, 0, 0]
 
 
 def compile_model(task, flat: bool = False) -> BodyModel:
-    """Build the MjModel of `task` (a task config: conf/task/*.yaml).
+    """Build the MjModel of `task` (a task config: conf/task/*.yaml), validated first.
 
-    Raises ValueError naming a bad value (non-positive density, spacing, ...).
+    Raises ConfigError naming a bad value (non-positive density, unordered range, ...).
     """
+    validate_task(task)
     path = BODIES_DIR / str(task.mjcf)
     if not path.is_file():
-        raise ValueError(f"task.mjcf {task.mjcf!r}: no such file in {BODIES_DIR}")
+        raise ConfigError(f"task.mjcf {task.mjcf!r}: no such file in {BODIES_DIR}")
     spec = mujoco.MjSpec.from_file(str(path))
-    density = _check_positive("density", task.density)
-    sim_hz = _check_positive("sim_hz", task.sim_hz)
-    spec.option.timestep = 1.0 / sim_hz
+    spec.option.timestep = 1.0 / float(task.sim_hz)
+    density = float(task.density) * float(task.mass_scale)
     for geom in spec.geoms:
         if geom.name == "ground":
-            geom.friction[0] = _check_positive("friction.ground", task.friction.ground)
+            geom.friction[0] = float(task.friction.ground)
             continue
         geom.density = density
         part = "foot" if geom.name.startswith("foot") else "body"
-        geom.friction[0] = _check_positive(f"friction.{part}", task.friction[part])
+        geom.friction[0] = float(task.friction[part])
+    _apply_segments(spec, task.segments, float(task.init_z))
 
     ground = spec.geom("ground")
     hfield = spec.hfields[0]
     terrain = task.terrain
-    spacing = _check_positive("terrain.spacing", terrain.spacing)
-    length = _check_positive("terrain.length", terrain.length)
-    max_height = _check_positive("terrain.max_height", terrain.max_height)
+    spacing, length = float(terrain.spacing), float(terrain.length)
+    max_height = float(terrain.max_height)
     if flat:
         ground.type = mujoco.mjtGeom.mjGEOM_PLANE
         ground.size = [length, 1.0, 0.1]
@@ -101,15 +135,15 @@ def compile_model(task, flat: bool = False) -> BodyModel:
     index = {name: i for i, name in enumerate(joints)}
     for name in joints:
         if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name) < 0:
-            raise ValueError(f"task.joints: {name!r} is not a joint of {task.mjcf}")
+            raise ConfigError(f"task.joints: {name!r} is not a joint of {task.mjcf}")
     pairs = [(i,) for i in range(len(joints))]
     for pair in task.biarticular:
         unknown = [j for j in pair if j not in index]
         if unknown:
-            raise ValueError(f"task.biarticular: unknown joints {unknown}; joints: {list(joints)}")
+            raise ConfigError(f"task.biarticular: unknown joints {unknown}; joints: {list(joints)}")
         pairs.append(tuple(index[j] for j in pair))
     if model.nu != len(pairs):
-        raise ValueError(f"{task.mjcf} has {model.nu} actuators for {len(pairs)} muscle pairs")
+        raise ConfigError(f"{task.mjcf} has {model.nu} actuators for {len(pairs)} muscle pairs")
 
     n = len(joints)
     sensors = {"angle": slice(0, n), "velocity": slice(n, 2 * n), "torque": slice(2 * n, 3 * n)}
