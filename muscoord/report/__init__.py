@@ -7,7 +7,9 @@
 Modules, one idea each: collect (find and load run folders), grid (row/column order,
 missing grid points, missing.md), tables (pooled mean ± std and success tables),
 stats (IQM, bootstrap CIs, probability of improvement), robust (those per cell ->
-statistics.md/.csv), curves (learning-curve figures), build (the report folder).
+statistics.md/.csv), budget (success, return, speed at budget fractions, AUC, frames to
+80 % success -> budget.md/.csv), body (the main body of a task, body mass in kg), mass
+(body-mass sensitivity page), curves (learning-curve figures), build (the report folder).
 """
 
 from muscoord.report.build import NoRunsError, Summary, build_report

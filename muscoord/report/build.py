@@ -1,7 +1,9 @@
 """Write the report folder of a set of runs: build_report(dirs, out) -> Summary.
 
 Files: README.md, runs.csv, tables.md/.tex, success_rate.csv, normalized_return.csv,
-statistics.md/.csv, curves_<task>.png/.pdf, missing.md (see README_TEXT).
+statistics.md/.csv, budget.md/.csv, curves_<task>.png/.pdf, missing.md, and
+mass_sensitivity.md/.png/.pdf where body mass varies (see README_TEXT). Everything but
+runs.csv, missing.md's run list and the mass page uses the main-body runs (body.py).
 """
 
 from __future__ import annotations
@@ -10,12 +12,14 @@ import csv
 from dataclasses import dataclass
 from pathlib import Path
 
-from muscoord.report import curves, grid, robust, tables
+from muscoord.report import body, budget, curves, grid, mass, robust, tables
 from muscoord.report.collect import Run, find_runs
 
-IDENTITY = ["task", "freq", "obs", "controller", "seed", "total_frames"]
+IDENTITY = ["task", "freq", "obs", "controller", "seed", "total_frames", "density", "mass_scale"]
 RESULT_KEYS = ["episodes", "success_rate", "normalized_return_mean", "normalized_return_std", "return_mean",
-               "return_std", "forward_speed_mean", "episode_length_mean", "upper_bound", "wall_time_s"]
+               "return_std", "forward_speed_mean", "episode_length_mean", "upper_bound", "wall_time_s",
+               "stochastic_success_rate", "stochastic_normalized_return_mean", "stochastic_forward_speed_mean",
+               "body_mass_kg"]
 
 
 class NoRunsError(ValueError):
@@ -73,9 +77,11 @@ README_TEXT = """\
 | `tables.md`, `tables.tex` | per task: success rate (%) and normalized return (mean ± std), rows `freq condition`, columns controllers, best per row in bold, `–` where no run finished (LaTeX needs booktabs) |
 | `success_rate.csv`, `normalized_return.csv` | the same numbers unrounded, one row per (task, freq, condition); `<CTRL>_seeds`: finished seeds pooled |
 | `statistics.md`, `statistics.csv` | beyond the mean: IQM of the per-seed scores with 95% bootstrap CIs, and P(MC > X) per condition |
+| `budget.md`, `budget.csv` | budget-aware comparison per cell: success (%) · forward speed and normalized return at 25 %, 50 %, 100 % of the budget, final stochastic-policy success beside the deterministic one, AUC of the normalized-return curve, frames to 80 % success; mean over seeds [95% bootstrap CI] |
+| `mass_sensitivity.md`, `.png`, `.pdf` | only when runs of one (task, freq, condition) differ in body mass: final success (%) and frames to 80 % success vs body mass (kg), one line per controller, mean over seeds, bars min–max |
 | `curves_<task>.png`, `.pdf` | learning curves: eval normalized return vs frames, mean over seeds, shaded min–max across seeds |
 | `missing.md` | runs without results.json (last frame, error) and grid points with no run folder |
-| `runs.csv` | one row per run folder: identity, status (finished / failed / unfinished), last frame, results.json fields (`success_rate` a fraction 0..1, as in results.json), path |
+| `runs.csv` | one row per run folder: identity (with `density`, `mass_scale`), status (finished / failed / unfinished), last frame, results.json fields (`success_rate` a fraction 0..1, as in results.json), path |
 
 ## How to read the numbers
 
@@ -87,14 +93,39 @@ README_TEXT = """\
 - Bold: the highest value shown in the row (ties: all of them).
 - Unfinished and failed runs are in no table or statistic (they are listed in `missing.md`);
   their learning curves are drawn as far as they got.
+- Body mass is part of a run's identity (body = task.density × task.mass_scale; mass_scale
+  absent in older runs: 1.0). Per task, the tables, statistics, curves, budget page and the
+  grid of `missing.md` use only the main body: the body of most of the task's run folders
+  (ties: the default of conf/task/<task>.yaml, else the lightest). Runs of other bodies
+  (a mass study) are in `mass_sensitivity.md` (with the main body's runs of the same
+  freq and condition), in `runs.csv` and in `missing.md`'s list of unfinished runs. Body mass
+  in kg: results.json's `body_mass_kg`; runs without it: density × mass_scale × the task's kg
+  per unit of it, from the runs that report it (mass ∝ density at a fixed geometry).
+- Budget page, per finished seed with budget B = total_frames: at 25 % and 50 %, the last
+  evaluation during training at or before 0.25 B (0.5 B) frames (deterministic policy,
+  `eval.episodes` episodes; `–` if none was that early); at 100 %, the final evaluation
+  of results.json (`eval.final_episodes` episodes), beside it the same evaluation with the
+  stochastic policy (`–` in older runs). Every success rate has the mean forward speed (m/s)
+  of the same evaluation beside it: success at ~0 m/s is standing, not hopping.
+  Frames to 80 %: frames of the first evaluation with `eval_success_rate` ≥ 0.8, never if
+  none within B; a cell shows the median over seeds (never counts as more than any budget,
+  so it is never when the upper middle seed never got there) and the seeds that reached
+  it (in budget.csv: `inf` for never). AUC: trapezoidal integral of `eval_normalized_return`
+  over frames from the first to the last evaluation, divided by that span (the curve's mean
+  height, normalized-return units; one evaluation: its value). A cell: mean over seeds
+  (frames: median) with a 95% percentile bootstrap CI over seeds where ≥ 2 seeds have it.
 """
 
 
-def readme(runs: list[Run], summary: Summary, dirs) -> str:
+def readme(runs: list[Run], summary: Summary, dirs, main: list[Run] | None = None) -> str:
+    main = runs if main is None else main
     lines = ["# Report", "", f"Runs collected below: {', '.join(f'`{d}`' for d in dirs)}", "",
              f"**{summary.line()}.**", ""]
+    notes = body.note_lines(runs)
+    if notes:
+        lines += ["## Bodies", ""] + [f"- {n}" for n in notes] + [""]
     open_runs = [r for r in runs if not r.finished]
-    gaps = grid.missing_cells(runs)
+    gaps = grid.missing_cells(main)
     if open_runs or gaps or grid.warning_lines(runs):
         lines += ["## Missing (details in `missing.md`)", ""]
         for r in open_runs[:20]:
@@ -111,27 +142,31 @@ def readme(runs: list[Run], summary: Summary, dirs) -> str:
         lines.append("")
     else:
         lines += ["Every run found is finished and the inferred grid is complete.", ""]
-    return "\n".join(lines) + README_TEXT
+    return "\n".join(lines) + "\n" + README_TEXT
 
 
 def build_report(dirs: list[str | Path], out: str | Path | None = None) -> Summary:
     """Collect the runs below `dirs` and write the report into `out` (default <dirs[0]>/report)."""
     runs = collect(dirs)
+    main = body.main_runs(runs)
     out = Path(out) if out is not None else Path(dirs[0]) / "report"
     out.mkdir(parents=True, exist_ok=True)
     summary = Summary(out=out, runs=len(runs), finished=sum(r.finished for r in runs),
                       failed=sum(r.status == "failed" for r in runs),
                       unfinished=sum(r.status == "unfinished" for r in runs),
-                      missing_cells=len(grid.missing_cells(runs)))
+                      missing_cells=len(grid.missing_cells(main)))
     write_runs_csv(runs, out / "runs.csv")
-    (out / "tables.md").write_text(tables.markdown(runs))
-    (out / "tables.tex").write_text(tables.latex(runs))
-    tables.write_csv(runs, out)
-    stat_rows = robust.rows(runs)
+    (out / "tables.md").write_text(tables.markdown(main))
+    (out / "tables.tex").write_text(tables.latex(main))
+    tables.write_csv(main, out)
+    stat_rows = robust.rows(main)
     robust.write_csv(stat_rows, out / "statistics.csv")
     (out / "statistics.md").write_text(robust.markdown(stat_rows))
-    for task in grid.tasks(runs):
-        curves.plot_task([r for r in runs if r.task == task], out / f"curves_{task}")
-    (out / "missing.md").write_text(grid.missing_markdown(runs))
-    (out / "README.md").write_text(readme(runs, summary, dirs))
+    (out / "budget.md").write_text(budget.markdown(main))
+    budget.write_csv(main, out / "budget.csv")
+    for task in grid.tasks(main):
+        curves.plot_task([r for r in main if r.task == task], out / f"curves_{task}")
+    mass.write(runs, out)
+    (out / "missing.md").write_text(grid.missing_markdown(runs, main))
+    (out / "README.md").write_text(readme(runs, summary, dirs, main))
     return summary

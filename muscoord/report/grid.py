@@ -81,12 +81,12 @@ def missing_cells(runs: list[Run]) -> list[tuple]:
 
 
 def duplicates(runs: list[Run]) -> list[list[Run]]:
-    """Groups of run folders with the same (task, freq, obs, controller, seed)."""
-    count = Counter(r.cell + (r.seed,) for r in runs)
+    """Groups of run folders with the same (task, freq, obs, controller, seed) and body."""
+    count = Counter(r.cell + (r.seed, r.body) for r in runs)
     groups = {}
     for r in runs:
-        if count[r.cell + (r.seed,)] > 1:
-            groups.setdefault(r.cell + (r.seed,), []).append(r)
+        if count[r.cell + (r.seed, r.body)] > 1:
+            groups.setdefault(r.cell + (r.seed, r.body), []).append(r)
     return list(groups.values())
 
 
@@ -95,8 +95,10 @@ def budgets(runs: list[Run]) -> list[int]:
     return sorted({r.total_frames for r in runs if r.total_frames is not None})
 
 
-def missing_markdown(runs: list[Run]) -> str:
-    """missing.md: unfinished and failed runs, grid points with no run folder, warnings."""
+def missing_markdown(runs: list[Run], grid_runs: list[Run] | None = None) -> str:
+    """missing.md: unfinished and failed runs of `runs`, grid points of `grid_runs` (default:
+    `runs`; the report passes the main-body runs) with no run folder, warnings."""
+    grid_runs = runs if grid_runs is None else grid_runs
     lines = ["# Missing and failed runs", ""]
     open_runs = [r for r in runs if not r.finished]
     lines += [f"## Runs without results.json ({len(open_runs)})", ""]
@@ -110,13 +112,16 @@ def missing_markdown(runs: list[Run]) -> str:
                          f"| {last} | {r.total_frames or '?'} | {error} | `{r.path}` |")
     else:
         lines.append("None: every run folder found holds results.json.")
-    gaps = missing_cells(runs)
+    gaps = missing_cells(grid_runs)
     lines += ["", f"## Grid points with no run folder ({len(gaps)})", "",
               "The grid of a task is inferred as the product of the controllers, frequencies, "
               "conditions and seeds seen in that task's runs; points of a larger planned grid "
               "that no run of that task mentions cannot be inferred.", ""]
-    for task in tasks(runs):
-        mine = [r for r in runs if r.task == task]
+    if len(grid_runs) < len(runs):
+        lines += ["Only runs of each task's main body are in the grid (see README.md); runs of other "
+                  "body masses are in mass_sensitivity.md.", ""]
+    for task in tasks(grid_runs):
+        mine = [r for r in grid_runs if r.task == task]
         ctrls = sorted({r.controller for r in mine}, key=controller_key)
         lines.append(f"- {task}: controllers {', '.join(map(label, ctrls))}; "
                      f"freqs {', '.join(f'{f} Hz' for f in freqs(mine))}; conditions {', '.join(conditions(mine))}; "
@@ -137,8 +142,9 @@ def warning_lines(runs: list[Run]) -> list[str]:
     out = []
     for group in duplicates(runs):
         r = group[0]
-        out.append(f"{len(group)} run folders for {r.task} {r.freq} Hz {r.obs} {label(r.controller)} seed {r.seed} "
-                   f"(all pooled in the tables): " + ", ".join(f"`{g.path}`" for g in group))
+        body = "" if r.body is None else f", density x mass_scale {r.body:g},"
+        out.append(f"{len(group)} run folders for {r.task} {r.freq} Hz {r.obs} {label(r.controller)} seed {r.seed}"
+                   f"{body} (all pooled): " + ", ".join(f"`{g.path}`" for g in group))
     if len(budgets(runs)) > 1:
         out.append(f"runs have different training budgets (total_frames {', '.join(map(str, budgets(runs)))}); "
                    "the tables pool them: see runs.csv")

@@ -37,22 +37,23 @@ def _resample(x: np.ndarray, reps: int, rng: np.random.Generator) -> np.ndarray:
     return x[rng.integers(0, len(x), size=(reps, len(x)))]
 
 
-def _interval(samples: np.ndarray, level: float) -> tuple[float, float]:
+def _interval(samples: np.ndarray, level: float, method: str = "linear") -> tuple[float, float]:
     alpha = (1 - level) / 2
-    low, high = np.quantile(samples, [alpha, 1 - alpha])
+    low, high = np.quantile(samples, [alpha, 1 - alpha], method=method)
     return float(low), float(high)
 
 
 def bootstrap_ci(strata, statistic=iqm, reps: int = REPS, level: float = LEVEL,
-                 seed: int = 0) -> tuple[float, float]:
+                 seed: int = 0, method: str = "linear") -> tuple[float, float]:
     """Percentile CI of statistic(all scores) resampling each stratum on its own.
 
     `strata` is a list of score arrays (one per condition; one array for a single cell).
-    `statistic` maps [reps, N] to [reps] along the last axis.
+    `statistic` maps [reps, N] to [reps] along the last axis. `method`: np.quantile's;
+    "inverted_cdf" keeps the bounds at resampled values (scores that may be inf).
     """
     rng = np.random.default_rng(seed)
     samples = np.concatenate([_resample(x, reps, rng) for x in strata], axis=1)
-    return _interval(statistic(samples, axis=-1), level)
+    return _interval(statistic(samples, axis=-1), level, method)
 
 
 def _poi(x: np.ndarray, y: np.ndarray) -> np.ndarray:
