@@ -36,7 +36,7 @@ from torchrl.envs import RewardSum, Transform
 from tqdm.auto import tqdm
 
 from muscoord.agent import make_sac, sac_update
-from muscoord.config import ConfigError, check_choice
+from muscoord.config import ConfigError, check_choice, load_group
 from muscoord.evaluation import evaluate, upper_bound
 from muscoord.make import build_env
 from muscoord.mirror import mirror_indices, mirror_transition
@@ -477,6 +477,8 @@ def load_policy(run_dir: str | Path, device="cpu"):
     if not (run_dir / CONFIG).exists() or not (run_dir / CHECKPOINT).exists():
         raise ConfigError(f"{run_dir} is not a run folder with {CONFIG} and {CHECKPOINT}")
     cfg = OmegaConf.load(run_dir / CONFIG)
+    # a run saved before a task key existed: that key takes today's default
+    cfg.task = OmegaConf.merge(load_group("task", cfg.task.name), cfg.task)
     probe = build_env(cfg, num_envs=1, seed=0, device=device)
     sac = make_sac(cfg.algo, obs_dim=probe.observation_spec["observation"].shape[-1],
                    action_dim=probe.action_spec.shape[-1], gamma=float(cfg.algo.gamma), device=device)

@@ -16,29 +16,13 @@ import sys
 from pathlib import Path
 
 from muscoord.config import ConfigError
-
-
-def parse(argv) -> dict:
-    args = {}
-    for item in argv:
-        if item in ("-h", "--help"):
-            print(__doc__)
-            sys.exit(0)
-        if "=" not in item:
-            raise ConfigError(f"argument {item!r} is not key=value; usage:\n{__doc__}")
-        key, value = item.split("=", 1)
-        args[key] = value
-    unknown = sorted(set(args) - {"run", "episodes", "seed", "out", "video"})
-    if unknown:
-        raise ConfigError(f"unknown arguments {unknown}; allowed: episodes, out, run, seed, video")
-    if "run" not in args:
-        raise ConfigError(f"run=<run dir> is required; usage:\n{__doc__}")
-    return args
+from runners._args import parse_key_values
 
 
 def main(argv=None) -> list[str]:
     try:
-        args = parse(sys.argv[1:] if argv is None else argv)
+        args = parse_key_values(sys.argv[1:] if argv is None else argv,
+                                ("run", "episodes", "seed", "out", "video"), __doc__)
         from muscoord.training import load_policy
 
         runs = [Path(r) for r in args["run"].split(",")]

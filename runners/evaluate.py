@@ -19,32 +19,17 @@ from muscoord.config import ConfigError
 from muscoord.evaluation import evaluate
 from muscoord.make import TERRAINS, build_env
 from muscoord.training import identity, load_policy, random_policy, write_json_atomic
+from runners._args import parse_key_values
 
 USAGE = __doc__
 
 
-def parse_overrides(argv: list[str]) -> dict:
-    args = {}
-    for item in argv:
-        if item in ("-h", "--help"):
-            print(USAGE)
-            sys.exit(0)
-        if "=" not in item:
-            raise ConfigError(f"argument {item!r} is not key=value; usage:\n{USAGE}")
-        key, value = item.split("=", 1)
-        args[key] = value
-    allowed = {"run", "episodes", "terrain", "seed", "stochastic", "out", "device", "policy"}
-    unknown = sorted(set(args) - allowed)
-    if unknown:
-        raise ConfigError(f"unknown arguments {unknown}; allowed: {', '.join(sorted(allowed))}")
-    if "run" not in args:
-        raise ConfigError(f"run=<run dir> is required; usage:\n{USAGE}")
-    return args
+ALLOWED = ("run", "episodes", "terrain", "seed", "stochastic", "out", "device", "policy")
 
 
 def main(argv=None) -> dict:
     try:
-        args = parse_overrides(sys.argv[1:] if argv is None else argv)
+        args = parse_key_values(sys.argv[1:] if argv is None else argv, ALLOWED, USAGE)
         run_dir = Path(args["run"])
         cfg, policy, frames = load_policy(run_dir, device=args.get("device", "cpu"))
         episodes = int(args.get("episodes", cfg.eval.final_episodes))
