@@ -104,3 +104,276 @@ def format_env_table(rows) -> str:
             f"{r['env_sps']:,.0f} | {r['ratio']:.2f} | {r['speedup']:.2f}x |"
         )
     return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------- train
+# `train_benchmark` (`python -m runners.bench train`): the learner on monoped MC at 5 Hz
+# (observation 11, action 8), SAC 256 x 256 ReLU, batch 256, as conf/algo/sac.yaml.
+#
+# (a) gradient updates per second, one contender after the other in each of `repeats`
+#     rounds (best round kept), at 1 and 2 torch threads: ours (`sac_update` on a batch
+#     sampled from the TorchRL replay buffer, as the training loop does), ours with
+#     TorchRL's `SACLoss.forward` and per-parameter Adam (`fast_loss=false,
+#     fused_adam=false`: the learner before the fast path), and stable-baselines3's
+#     `SAC.train` on the same sizes (each of its steps samples its own replay buffer too).
+#     Both replay buffers hold the same number of random transitions.
+# (b) training frames per second: the loop's inner work as `run_training` does it
+#     (TorchRL Collector with our policy, 50 frames per batch, extend the replay buffer,
+#     one update per frame), against 1 / (env ms + update ms), where env ms/frame is
+#     the same Collector alone and update ms/frame is `sac_update(sac, replay.sample())`
+#     alone, interleaved with the loop runs; default algo config (its `num_threads`).
+
+SB3_INSTALL = 'pip install "stable-baselines3>=2.3"  (or pip install -e ".[bench]")'
+TRAIN_TASK = ("monoped", "mc", "nominal")
+TRAIN_FREQ = 5
+
+
+def _algo_config(**overrides):
+    from omegaconf import OmegaConf
+
+    from muscoord.config import discount, load_group
+
+    algo = load_group("algo", "sac")
+    algo.gamma = discount(algo.c_nu, TRAIN_FREQ)  # the ${freq} interpolation, resolved
+    return OmegaConf.merge(algo, overrides)
+
+
+def _random_transitions(n: int, obs_dim: int, action_dim: int, seed: int = 0):
+    from tensordict import TensorDict
+
+    g = torch.Generator().manual_seed(seed)
+    return TensorDict({
+        "observation": torch.randn(n, obs_dim, generator=g),
+        "action": torch.rand(n, action_dim, generator=g) * 2 - 1,
+        "next": {
+            "observation": torch.randn(n, obs_dim, generator=g),
+            "reward": torch.randn(n, 1, generator=g),
+            "done": torch.zeros(n, 1, dtype=torch.bool),
+            "terminated": torch.zeros(n, 1, dtype=torch.bool),
+        },
+    }, [n])
+
+
+def _our_learner(algo, obs_dim, action_dim, fill):
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    from muscoord.agent import make_sac
+
+    torch.manual_seed(0)
+    sac = make_sac(algo, obs_dim=obs_dim, action_dim=action_dim, gamma=float(algo.gamma), device="cpu")
+    replay = TensorDictReplayBuffer(storage=LazyTensorStorage(int(algo.buffer_size)),
+                                    batch_size=int(algo.batch_size))
+    replay.extend(_random_transitions(fill, obs_dim, action_dim))
+    return sac, replay
+
+
+def _sb3_learner(algo, obs_dim, action_dim, fill):
+    """SB3's SAC with our sizes, or None when stable-baselines3 is not installed."""
+    try:
+        import gymnasium as gym
+        import stable_baselines3
+        from stable_baselines3.common.logger import configure
+    except ImportError:
+        return None
+
+    class Spaces(gym.Env):  # only its spaces are read: train() never steps an env
+        observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, (action_dim,), np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            return np.zeros(obs_dim, np.float32), {}
+
+        def step(self, action):
+            return np.zeros(obs_dim, np.float32), 0.0, False, False, {}
+
+    hidden = [int(h) for h in algo.hidden]
+    model = stable_baselines3.SAC(
+        "MlpPolicy", Spaces(), learning_rate=float(algo.lr), buffer_size=int(algo.buffer_size),
+        learning_starts=0, batch_size=int(algo.batch_size), tau=float(algo.tau), gamma=float(algo.gamma),
+        ent_coef=f"auto_{float(algo.alpha_init)}", target_entropy="auto",
+        policy_kwargs=dict(net_arch=hidden, activation_fn=torch.nn.ReLU), device="cpu", seed=0, verbose=0,
+    )
+    model.set_logger(configure(None, []))
+    rb, data = model.replay_buffer, _random_transitions(fill, obs_dim, action_dim)
+    rb.observations[:fill, 0] = data["observation"].numpy()
+    rb.next_observations[:fill, 0] = data["next", "observation"].numpy()
+    rb.actions[:fill, 0] = data["action"].numpy()
+    rb.rewards[:fill, 0] = data["next", "reward"].squeeze(-1).numpy()
+    rb.pos = fill
+    model.sb3_version = stable_baselines3.__version__
+    return model
+
+
+def _updates_per_second(run, n: int) -> float:
+    start = time.perf_counter()
+    run(n)
+    return n / (time.perf_counter() - start)
+
+
+def update_benchmark(threads=(1, 2), updates: int = 200, repeats: int = 3, fill: int = 10_000):
+    """Rows of {threads, ours, reference, sb3 (None: not installed)}: updates per second."""
+    from muscoord.agent import sac_update
+
+    obs_dim, action_dim = 11, 8
+    algo = _algo_config()
+    saved = torch.get_num_threads()
+    rows = []
+    try:
+        for t in threads:
+            torch.set_num_threads(t)
+            ours = _our_learner(_algo_config(num_threads=t), obs_dim, action_dim, fill)
+            ref = _our_learner(_algo_config(num_threads=t, fast_loss=False, fused_adam=False),
+                               obs_dim, action_dim, fill)
+            sb3 = _sb3_learner(algo, obs_dim, action_dim, fill)
+
+            def ours_run(n, sac=ours[0], replay=ours[1]):
+                for _ in range(n):
+                    out = sac_update(sac, replay.sample())
+                float(out["loss_qvalue"])
+
+            def ref_run(n, sac=ref[0], replay=ref[1]):
+                for _ in range(n):
+                    out = sac_update(sac, replay.sample())
+                float(out["loss_qvalue"])
+
+            contenders = {"ours": ours_run, "reference": ref_run}
+            if sb3 is not None:
+                contenders["sb3"] = lambda n: sb3.train(gradient_steps=n, batch_size=int(algo.batch_size))
+            for run in contenders.values():
+                run(10)  # warm-up: lazy allocations, first-call paths
+            best = {k: 0.0 for k in contenders}
+            for _ in range(repeats):  # interleaved, so all see the same machine load
+                for key, run in contenders.items():
+                    best[key] = max(best[key], _updates_per_second(run, updates))
+            rows.append({"threads": t, "ours": best["ours"], "reference": best["reference"],
+                         "sb3": best.get("sb3"), "sb3_version": getattr(sb3, "sb3_version", None)})
+    finally:
+        torch.set_num_threads(saved)
+    return rows
+
+
+def frames_benchmark(frames: int = 200, repeats: int = 3, warmup: int = 1000, frames_per_batch: int = 50):
+    """{threads, env_ms, update_ms, frame_ms, loop_env_ms, loop_update_ms, fps, ideal_fps}.
+
+    env_ms, update_ms: measured apart (best of `repeats`); frame_ms: the loop (best run),
+    with loop_env_ms / loop_update_ms the part of it spent collecting / updating (the rest
+    is storing batches and the loop itself).
+    """
+    from torchrl.collectors import Collector
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    from muscoord.agent import make_sac, sac_update
+    from muscoord.training import REPLAY_KEYS
+
+    algo = _algo_config()
+    saved = torch.get_num_threads()
+    torch.manual_seed(0)
+    env = make_env(*TRAIN_TASK, freq=TRAIN_FREQ, num_envs=1, seed=0)
+    obs_dim, action_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
+    sac = make_sac(algo, obs_dim=obs_dim, action_dim=action_dim, gamma=float(algo.gamma), device="cpu")
+    replay = TensorDictReplayBuffer(storage=LazyTensorStorage(int(algo.buffer_size)),
+                                    batch_size=int(algo.batch_size))
+    threads = torch.get_num_threads()
+
+    def collector(total, random_frames=0):
+        return Collector(env, sac.policy, frames_per_batch=frames_per_batch, total_frames=total,
+                         init_random_frames=random_frames, device="cpu", auto_register_policy_transforms=False)
+
+    def store(batch):
+        replay.extend(batch.reshape(-1).select(*REPLAY_KEYS))
+
+    def env_only():  # ms per frame of collecting with the policy (stored after the clock)
+        c = collector(frames)
+        batches, start = [], time.perf_counter()
+        for batch in c:
+            batches.append(batch)
+        elapsed = time.perf_counter() - start
+        c.shutdown()
+        for batch in batches:
+            store(batch)
+        return elapsed * 1e3 / frames
+
+    def update_only():  # ms per update, batch sampled as the loop does
+        start = time.perf_counter()
+        for _ in range(frames):
+            out = sac_update(sac, replay.sample())
+        float(out["loss_qvalue"])
+        return (time.perf_counter() - start) * 1e3 / frames
+
+    def loop():  # ms per frame of collect + store + one update per frame, and its split
+        c = collector(frames)
+        env_s = update_s = 0.0
+        start = tick = time.perf_counter()
+        for batch in c:  # the collector steps the env while we wait for the batch
+            now = time.perf_counter()
+            env_s, tick = env_s + now - tick, now
+            store(batch)  # counted in neither: part of the loop's own overhead
+            tick = time.perf_counter()
+            for _ in range(batch.numel()):
+                out = sac_update(sac, replay.sample())
+            float(out["loss_qvalue"])
+            now = time.perf_counter()
+            update_s, tick = update_s + now - tick, now
+        c.shutdown()
+        total = time.perf_counter() - start
+        return total * 1e3 / frames, env_s * 1e3 / frames, update_s * 1e3 / frames
+
+    try:
+        c = collector(warmup, random_frames=warmup)  # the random warm-up of a run
+        for batch in c:
+            store(batch)
+        c.shutdown()
+        update_only()  # first-call paths
+        env_ms = update_ms = float("inf")
+        best = (float("inf"),)
+        for _ in range(repeats):  # interleaved, so all three see the same machine load
+            env_ms = min(env_ms, env_only())
+            update_ms = min(update_ms, update_only())
+            best = min(best, loop())
+    finally:
+        torch.set_num_threads(saved)
+    frame_ms, loop_env_ms, loop_update_ms = best
+    return {"threads": threads, "env_ms": env_ms, "update_ms": update_ms, "frame_ms": frame_ms,
+            "loop_env_ms": loop_env_ms, "loop_update_ms": loop_update_ms,
+            "fps": 1e3 / frame_ms, "ideal_fps": 1e3 / (env_ms + update_ms)}
+
+
+def train_benchmark(repeats: int = 3, updates: int = 100, frames: int = 200, threads=(1, 2)) -> dict:
+    """{"updates": update_benchmark rows, "frames": frames_benchmark row}."""
+    return {"updates": update_benchmark(threads=threads, updates=updates, repeats=repeats),
+            "frames": frames_benchmark(frames=frames, repeats=repeats)}
+
+
+def format_train_table(result) -> str:
+    rows, f = result["updates"], result["frames"]
+    have_sb3 = all(r["sb3"] is not None for r in rows)
+    version = f" {rows[0]['sb3_version']}" if have_sb3 and rows else ""
+    lines = [
+        f"SAC gradient updates/s: monoped MC {TRAIN_FREQ} Hz (obs 11, action 8), 256x256 ReLU, batch 256, "
+        "every update samples its batch from a replay buffer",
+        "",
+        f"| torch threads | ours | ours before (TorchRL SACLoss.forward) | SB3{version} SAC.train | ours / before | ours / SB3 |",
+        "|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        sb3 = f"{r['sb3']:,.1f}" if r["sb3"] is not None else "skipped"
+        vs = f"{r['ours'] / r['sb3']:.2f}x" if r["sb3"] is not None else "-"
+        lines.append(f"| {r['threads']} | {r['ours']:,.1f} | {r['reference']:,.1f} | {sb3} | "
+                     f"{r['ours'] / r['reference']:.2f}x | {vs} |")
+    if not have_sb3:
+        lines += ["", f"SB3 column skipped: stable-baselines3 is not installed; {SB3_INSTALL}"]
+    lines += [
+        "",
+        f"Training frames/s: monoped MC {TRAIN_FREQ} Hz, 1 env, Collector batches of 50, one update per frame, "
+        f"{f['threads']} torch thread(s) (algo.num_threads)",
+        "",
+        "| | env ms/frame | update ms/frame | rest (store, loop) ms/frame | ms/frame | frames/s |",
+        "|---|---:|---:|---:|---:|---:|",
+        f"| env and update timed apart: 1/(env+update) | {f['env_ms']:.2f} | {f['update_ms']:.2f} | | "
+        f"{f['env_ms'] + f['update_ms']:.2f} | {f['ideal_fps']:.1f} |",
+        f"| training loop, measured | {f['loop_env_ms']:.2f} | {f['loop_update_ms']:.2f} | "
+        f"{f['frame_ms'] - f['loop_env_ms'] - f['loop_update_ms']:.2f} | {f['frame_ms']:.2f} | {f['fps']:.1f} |",
+        "",
+        f"measured / (1/(env+update)) = {f['fps'] / f['ideal_fps']:.2f}",
+    ]
+    return "\n".join(lines)

@@ -49,7 +49,10 @@ RESULTS = "results.json"
 CONFIG = "config.yaml"
 
 # Keys a run may change on resume: they do not change what is learnt.
-RESUMABLE_KEYS = ("resume", "progress", "device", "logger", "eval.final_episodes", "eval.final_stochastic", "hydra")
+RESUMABLE_KEYS = ("resume", "progress", "device", "logger", "eval.final_episodes", "eval.final_stochastic", "hydra",
+                  # how the update is computed, not what: same maths up to rounding
+                  "algo.fast_loss", "algo.fused_adam", "algo.num_threads", "algo.compile",
+                  "algo.compile_mode", "algo.cudagraphs")
 
 REPLAY_KEYS = (
     "observation",

@@ -2,6 +2,9 @@
 
 env: simulated substeps per second of a bare C loop of mj_step against our env,
      1 and 8 envs, at 3 and 20 Hz (muscoord.benchmarks.env_benchmark).
+train: SAC gradient updates per second, ours against stable-baselines3's SAC.train
+     (optional: pip install -e ".[bench]"), and training frames per second against
+     1 / (env + update time) (muscoord.benchmarks.train_benchmark).
 """
 
 from __future__ import annotations
@@ -10,19 +13,21 @@ import argparse
 import os
 import platform
 
-from muscoord.benchmarks import env_benchmark, format_env_table
+from muscoord.benchmarks import env_benchmark, format_env_table, format_train_table, train_benchmark
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m runners.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("what", choices=["env"], help="which benchmark to run")
+    parser.add_argument("what", choices=["env", "train"], help="which benchmark to run")
     parser.add_argument("--repeats", type=int, default=3, help="best of this many runs (default 3)")
     args = parser.parse_args(argv)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
           f"python {platform.python_version()}")
     if args.what == "env":
         print(format_env_table(env_benchmark(repeats=args.repeats)))
+    elif args.what == "train":
+        print(format_train_table(train_benchmark(repeats=args.repeats)))
 
 
 if __name__ == "__main__":
