@@ -112,9 +112,9 @@ def format_env_table(rows) -> str:
 #
 # (a) gradient updates per second, one contender after the other in each of `repeats`
 #     rounds (best round kept), at 1 and 2 torch threads: ours (`sac_update` on a batch
-#     sampled from the TorchRL replay buffer, as the training loop does), ours with
-#     TorchRL's `SACLoss.forward` and per-parameter Adam (`fast_loss=false,
-#     fused_adam=false`: the learner before the fast path), and stable-baselines3's
+#     sampled from the TorchRL replay buffer, as the training loop does) with the default
+#     config (TorchRL's `SACLoss.forward`, fused Adam), ours with `algo.fast_loss=true`
+#     (the same losses on plain tensors), and stable-baselines3's
 #     `SAC.train` on the same sizes (each of its steps samples its own replay buffer too).
 #     Both replay buffers hold the same number of random transitions.
 # (b) training frames per second: the loop's inner work as `run_training` does it
@@ -211,7 +211,8 @@ def _updates_per_second(run, n: int) -> float:
 
 
 def update_benchmark(threads=(1, 2), updates: int = 200, repeats: int = 3, fill: int = 10_000):
-    """Rows of {threads, ours, reference, sb3 (None: not installed)}: updates per second."""
+    """Rows of {threads, ours (default config: TorchRL SACLoss), reference (algo.fast_loss=true),
+    sb3 (None: not installed)}: updates per second."""
     from muscoord.agent import sac_update
 
     obs_dim, action_dim = 11, 8
@@ -221,9 +222,8 @@ def update_benchmark(threads=(1, 2), updates: int = 200, repeats: int = 3, fill:
     try:
         for t in threads:
             torch.set_num_threads(t)
-            ours = _our_learner(_algo_config(num_threads=t), obs_dim, action_dim, fill)
-            ref = _our_learner(_algo_config(num_threads=t, fast_loss=False, fused_adam=False),
-                               obs_dim, action_dim, fill)
+            ours = _our_learner(_algo_config(num_threads=t), obs_dim, action_dim, fill)  # the default
+            ref = _our_learner(_algo_config(num_threads=t, fast_loss=True), obs_dim, action_dim, fill)
             sb3 = _sb3_learner(algo, obs_dim, action_dim, fill)
 
             def ours_run(n, sac=ours[0], replay=ours[1]):
@@ -352,14 +352,15 @@ def format_train_table(result) -> str:
         f"SAC gradient updates/s: monoped MC {TRAIN_FREQ} Hz (obs 11, action 8), 256x256 ReLU, batch 256, "
         "every update samples its batch from a replay buffer",
         "",
-        f"| torch threads | ours | ours before (TorchRL SACLoss.forward) | SB3{version} SAC.train | ours / before | ours / SB3 |",
+        f"| torch threads | ours, default (TorchRL SACLoss) | ours, algo.fast_loss=true | SB3{version} SAC.train "
+        "| default / SB3 | fast_loss / SB3 |",
         "|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         sb3 = f"{r['sb3']:,.1f}" if r["sb3"] is not None else "skipped"
         vs = f"{r['ours'] / r['sb3']:.2f}x" if r["sb3"] is not None else "-"
-        lines.append(f"| {r['threads']} | {r['ours']:,.1f} | {r['reference']:,.1f} | {sb3} | "
-                     f"{r['ours'] / r['reference']:.2f}x | {vs} |")
+        vs_fast = f"{r['reference'] / r['sb3']:.2f}x" if r["sb3"] is not None else "-"
+        lines.append(f"| {r['threads']} | {r['ours']:,.1f} | {r['reference']:,.1f} | {sb3} | {vs} | {vs_fast} |")
     if not have_sb3:
         lines += ["", f"SB3 column skipped: stable-baselines3 is not installed; {SB3_INSTALL}"]
     lines += [
