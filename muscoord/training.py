@@ -24,6 +24,7 @@ import logging
 import os
 import random
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -248,7 +249,8 @@ def make_logger(cfg: DictConfig, run_dir: Path):
         save_dir=str(run_dir),
         project=str(cfg.logger.project),
         group=str(cfg.run_group),
-        id=str(cfg.run_name).replace("/", "-") + f"-{abs(hash(str(run_dir))) % 10**8}",
+        # stable across processes, so a resumed run continues the same wandb run
+        id=str(cfg.run_name).replace("/", "-") + f"-{zlib.crc32(str(run_dir.resolve()).encode()):08x}",
         resume="allow",
         config=OmegaConf.to_container(cfg, resolve=True),
         log_env_packages=False,

@@ -202,3 +202,11 @@ def test_small_runs_leave_their_files(tmp_path, overrides):
 def test_config_error_class_is_raised_for_bad_values(tmp_path):
     with pytest.raises(ConfigError, match="eval.episodes"):
         training.run_training(cfg_of(*TINY, "eval.episodes=0", "total_frames=300"), tmp_path / "x")
+
+
+def test_wandb_logger_runs_offline(tmp_path):
+    cfg = cfg_of(*[o for o in TINY if o != "logger=none"], "logger=wandb", "total_frames=200",
+                 "eval.interval=200", "eval.final_stochastic=false")
+    training.run_training(cfg, tmp_path / "run")
+    runs = list((tmp_path / "run" / "wandb").glob("offline-run-*/*.wandb"))
+    assert len(runs) == 1 and "monoped-nominal-20hz-mc-s0" in runs[0].name
