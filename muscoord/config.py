@@ -13,9 +13,6 @@ from omegaconf import DictConfig, OmegaConf
 
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 
-# The config groups that describe one env, in the order they compose.
-ENV_GROUPS = ("task", "controller", "obs")
-
 
 class ConfigError(ValueError):
     """A bad config value: the message names the value and what is allowed."""

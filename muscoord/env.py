@@ -149,11 +149,10 @@ class LeggedEnv(EnvBase):
         self.target_velocity = float(task.target_velocity)
         self.qvel_clip = float(task.qvel_clip)
         self.weights = {k: float(v) for k, v in task.reward.items()}
-        self.healthy_z = tuple(float(v) for v in task.healthy.z)
-        self.healthy_pitch = tuple(np.deg2rad(float(v)) for v in task.healthy.pitch_deg)
-        # open intervals on (z, φ_b) = qpos[1:3]
-        self._healthy_low = np.array([self.healthy_z[0], self.healthy_pitch[0]])
-        self._healthy_high = np.array([self.healthy_z[1], self.healthy_pitch[1]])
+        # open intervals on (z, φ_b) = qpos[1:3]: [low, high] rows of m and rad
+        (self._healthy_low, self._healthy_high) = np.array(
+            [list(task.healthy.z), list(np.deg2rad(list(task.healthy.pitch_deg)))], dtype=np.float64
+        ).T
         self.knee = self.joints.index("knee") if "knee" in self.joints else None
         self.legs = {
             side: [i for i, j in enumerate(self.joints) if j.endswith(side)]
@@ -353,8 +352,7 @@ class LeggedEnv(EnvBase):
         # One float and one bool buffer, sliced: a tensor per key costs more than the maths.
         ns = self.n_state
         values = np.empty((B, ns + 2 + len(terms)), dtype=np.float32)
-        values[:, : qpos.shape[1] - 1] = qpos[:, 1:]
-        values[:, qpos.shape[1] - 1 : ns] = np.clip(qvel, -self.qvel_clip, self.qvel_clip)
+        values[:, :ns] = self.state_from_physics(qpos, qvel)
         values[:, ns + 1] = velocity
         for i, term in enumerate(terms.values()):
             values[:, ns + 2 + i] = term

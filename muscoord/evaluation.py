@@ -16,6 +16,11 @@ def upper_bound(control_hz: int, episode_seconds: float = 20.0, best_step: float
     return best_step * episode_seconds * control_hz
 
 
+def scalars(result: dict) -> dict:
+    """The summary entries of an `evaluate` result, without its per-episode lists."""
+    return {k: v for k, v in result.items() if not isinstance(v, list)}
+
+
 def evaluate(policy, env, episodes: int, deterministic: bool = True) -> dict:
     """Run `episodes` episodes on `env` (batched, fresh terrain at every reset).
 

@@ -38,7 +38,7 @@ from tqdm.auto import tqdm
 
 from muscoord.agent import make_sac, sac_update
 from muscoord.config import ConfigError, check_choice, load_group
-from muscoord.evaluation import evaluate, upper_bound
+from muscoord.evaluation import evaluate, scalars, upper_bound
 from muscoord.make import build_env
 from muscoord.mirror import mirror_indices, mirror_transition
 
@@ -441,7 +441,7 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict:
     eval_env.set_seed(eval_seed + 1)
     final = evaluate(sac.policy, eval_env, int(cfg.eval.final_episodes))
     results = {**identity(cfg), "body_mass_kg": round(body_mass, 4),
-               **{k: v for k, v in final.items() if not isinstance(v, list)}}
+               **scalars(final)}
     if cfg.eval.final_stochastic:  # the same terrains, sampled actions: robustness to action noise
         eval_env.set_seed(eval_seed + 1)
         noisy = evaluate(sac.policy, eval_env, int(cfg.eval.final_episodes), deterministic=False)

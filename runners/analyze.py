@@ -40,9 +40,12 @@ def main(argv=None) -> list[str]:
     episodes = int(args.get("episodes", 3))
     written = []
 
+    def episode_seed(cfg) -> int:  # terrain no training or evaluation episode saw
+        return int(args.get("seed", int(cfg.seed) + int(cfg.eval.seed_offset) + 3))
+
     flat = {}
     for run, cfg, policy, frames in loaded:
-        seed = int(args.get("seed", int(cfg.seed) + int(cfg.eval.seed_offset) + 3))
+        seed = episode_seed(cfg)
         env = build_env(cfg, num_envs=1, seed=seed, terrain="flat", record_substeps=True)
         label = f"{cfg.controller.tag.upper()} {cfg.obs.name} {cfg.freq} Hz s{cfg.seed}"
         flat[label] = [analysis.run_episode(policy, env) for _ in range(episodes)]
@@ -52,8 +55,7 @@ def main(argv=None) -> list[str]:
     plt.close(fig)
 
     run, cfg, policy, frames = loaded[0]
-    env = build_env(cfg, num_envs=1, seed=int(args.get("seed", int(cfg.seed) + int(cfg.eval.seed_offset) + 3)),
-                    record_substeps=True)
+    env = build_env(cfg, num_envs=1, seed=episode_seed(cfg), record_substeps=True)
     ep = analysis.run_episode(policy, env)
     base = env.base_env
     pairs = [base.joints[p[0]] if len(p) == 1 else "-".join(base.joints[j] for j in p) for p in base.body.pairs]

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from muscoord.config import ConfigError
-from muscoord.evaluation import evaluate
+from muscoord.evaluation import evaluate, scalars
 from muscoord.make import TERRAINS, build_env
 from muscoord.training import identity, load_policy, random_policy, write_json_atomic
 from runners._args import parse_key_values
@@ -51,7 +51,7 @@ def main(argv=None) -> dict:
     if which == "random":
         policy = random_policy(env)
     result = evaluate(policy, env, episodes, deterministic=not stochastic)
-    out = {**identity(cfg), **{k: v for k, v in result.items() if not isinstance(v, list)},
+    out = {**identity(cfg), **scalars(result),
            "trained_frames": frames, "terrain": terrain, "eval_seed": seed, "stochastic": stochastic,
            "policy": which}
     default = "evaluation.json" if which == "trained" else "evaluation_random.json"

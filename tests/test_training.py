@@ -158,7 +158,7 @@ def test_same_seed_same_first_frames(tmp_path):
     ra, rb = rows(tmp_path / "a"), rows(tmp_path / "b")
     assert len(ra) == 20 and ra == rb
     assert ra[-1]["loss_qvalue"] != ""
-    c = training.run_training(cfg_of(*TINY, "total_frames=1000", "eval.interval=500", "seed=1"), tmp_path / "c")
+    training.run_training(cfg_of(*TINY, "total_frames=1000", "eval.interval=500", "seed=1"), tmp_path / "c")
     assert rows(tmp_path / "c") != ra
 
 
