@@ -17,6 +17,7 @@ implies; a wrong shape or a NaN raises.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -74,7 +75,7 @@ class ImpedanceController(Transform):
         self.register_buffer("weight", weight)
         self.register_buffer("bias", bias)
 
-    @property
+    @functools.cached_property
     def action_dim(self) -> int:
         """d_a: n_joints (fi), 2 n_joints (mo), 2 n_joints + n_biarticular (mc)."""
         nj = self.n_joints
@@ -109,20 +110,22 @@ class ImpedanceController(Transform):
         return command[..., : self.n_joints], command[..., self.n_joints :]
 
     def _decode(self, action: torch.Tensor) -> torch.Tensor:
-        w, b = self.weight, self.bias
+        # buffers read from _buffers: nn.Module.__getattr__ costs microseconds per step
+        w, b = self._buffers["weight"], self._buffers["bias"]
         if w.device != action.device or w.dtype != action.dtype:
             w, b = w.to(action), b.to(action)
-        return torch.addmm(b, action.clamp(-1.0, 1.0).reshape(-1, w.shape[0]), w).reshape(
-            *action.shape[:-1], w.shape[1]
-        )
+        a = action.clamp(-1.0, 1.0)
+        if a.ndim == 2:  # [B, d_a], the env's step
+            return torch.addmm(b, a, w)
+        return torch.addmm(b, a.reshape(-1, w.shape[0]), w).reshape(*a.shape[:-1], w.shape[1])
 
     def _inv_apply_transform(self, action: torch.Tensor) -> torch.Tensor:
-        if action.shape[-1:] != (self.action_dim,):
+        if action.ndim == 0 or action.shape[-1] != self.action_dim:
             raise ValueError(
                 f"{self.name} action of shape {tuple(action.shape)}; expected last dimension "
                 f"d_a = {self.action_dim} (layout: {self.layout()})"
             )
-        if not math.isfinite(action.sum().item()):  # NaN and ±inf reach the sum
+        if not math.isfinite(action.sum()):  # NaN and ±inf reach the sum
             raise ValueError(f"{self.name} action holds NaN or inf: {action.tolist()}")
         return self._decode(action)
 

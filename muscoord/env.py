@@ -128,12 +128,20 @@ class LeggedEnv(EnvBase):
         self.batch.set_models(self.models)
         self._qpos = self.batch.bind("qpos")
         self._qvel = self.batch.bind("qvel")
+        self._ctrl = self.batch.bind("ctrl")  # held over a control period: A θ_eq
+        self._incidence_t = np.ascontiguousarray(self.incidence.T)
+        # views of each env's servo gains: kp = gainprm[:, 0], [-kp, -kv] = biasprm[:, 1:3]
+        self._gains = [(m.actuator_gainprm[:, 0], m.actuator_biasprm[:, 1:3]) for m in self.models]
         self._site_xpos = self.batch.bind("site_xpos") if self.is_biped else None
         self._record = {
             "sensordata": np.empty((num_envs, self.n_step, body.model.nsensordata))
         }
         if self.record_substeps:  # the full pose after each substep, for rendering
             self._record["qpos"] = np.empty((num_envs, self.n_step, body.model.nq))
+        self._record_items = tuple(self._record)
+        self._warnings = self.batch.warning[:, :, 0]  # live: MuJoCo's warning counters per env
+        self._command_shape = torch.Size([num_envs, self.n_joints + self.n_pairs])
+        self._on_cpu = self.device is None or self.device.type == "cpu"
 
         self._seed = int(seed)
         self._episode = np.zeros(num_envs, dtype=np.int64)
@@ -223,17 +231,21 @@ class LeggedEnv(EnvBase):
         return self.n_step / self.sim_hz
 
     def state_from_physics(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
-        """s = [qpos without x, clip(qvel)]: [..., n_state] (SPEC §5)."""
-        clip = self.qvel_clip
-        return np.concatenate([qpos[..., 1:], np.clip(qvel, -clip, clip)], axis=-1)
+        """s = [qpos without x, clip(qvel)]: float32 [B, n_state] (SPEC §5), from [B, nq], [B, nv]."""
+        nq1, clip = qpos.shape[-1] - 1, self.qvel_clip
+        state = np.empty((qpos.shape[0], self.n_state), dtype=np.float32)
+        state[:, :nq1] = qpos[:, 1:]
+        np.minimum(np.maximum(qvel, -clip), clip, out=state[:, nq1:], casting="same_kind")
+        return state
 
     def _tensor(self, array, dtype=torch.float32) -> torch.Tensor:
         return torch.as_tensor(np.ascontiguousarray(array), dtype=dtype).to(self.device)
 
-    def _foot_x_order(self, ids) -> np.ndarray:
-        """sign(x_left_tip - x_right_tip) at the current state of envs `ids`."""
+    def _foot_x_order(self, ids=None) -> np.ndarray:
+        """sign(x_left_tip - x_right_tip) at the current state of envs `ids` (None: all)."""
         self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_POS)
-        tips = self._site_xpos[ids][:, list(self.body.tip_sites), 0]
+        xpos = self._site_xpos if ids is None else self._site_xpos[ids]
+        tips = xpos[:, list(self.body.tip_sites), 0]
         return np.sign(tips[:, 0] - tips[:, 1])
 
     # ------------------------------------------------------------------ reset
@@ -284,108 +296,124 @@ class LeggedEnv(EnvBase):
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
     # ------------------------------------------------------------------ step
+    # The step is the hot path: at 20 Hz it runs every 30 substeps (~0.7 ms of physics),
+    # so it works on small numpy arrays and makes each output tensor with one
+    # torch.from_numpy (a torch slice or split costs several times more).
+
     def _check_command(self, command: torch.Tensor) -> np.ndarray:
-        expected = (self.num_envs, self.n_joints + self.n_pairs)
-        if tuple(command.shape) != expected:
+        if command.shape != self._command_shape:
             raise ValueError(
-                f"impedance command of shape {tuple(command.shape)}; expected {expected} "
+                f"impedance command of shape {tuple(command.shape)}; expected {tuple(self._command_shape)} "
                 f"= [num_envs, {self.n_joints} θ_eq + {self.n_pairs} pair stiffnesses]"
             )
-        cmd = command.detach().cpu().numpy().astype(np.float64)
+        cmd = (command.detach() if self._on_cpu else command.detach().cpu()).numpy().astype(np.float64)
         if not np.isfinite(cmd.sum()):  # NaN and ±inf reach the sum
             raise ValueError(f"impedance command holds NaN or inf: {cmd.tolist()}")
         if cmd[:, self.n_joints :].min() < 0:
             raise ValueError(f"pair stiffness must be >= 0 Nm/rad, got {cmd[:, self.n_joints:].tolist()}")
         return cmd
 
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        cmd = self._check_command(tensordict.get("command"))
-        B, nj, N = self.num_envs, self.n_joints, self.n_step
-        theta_eq, k = cmd[:, :nj], cmd[:, nj:]
-        d = damping(k, self.c_kd)
-        for model, k_i, d_i in zip(self.models, k, d):
-            model.actuator_gainprm[:, 0] = k_i
-            model.actuator_biasprm[:, 1] = -k_i
-            model.actuator_biasprm[:, 2] = -d_i
-        control = (theta_eq @ self.incidence.T)[:, None, :]
+    def _set_impedance(self, cmd: np.ndarray) -> None:
+        """Servo gains kp = k, kv = d of every pair and controls A θ_eq, from cmd [B, nj + np]."""
+        k = cmd[:, self.n_joints :]
+        bias = np.empty((self.num_envs, self.n_pairs, 2))  # biasprm[:, 1:3] = [-k, -d]
+        np.negative(k, out=bias[:, :, 0])
+        np.negative(damping(k, self.c_kd), out=bias[:, :, 1])
+        for (kp, kv), k_i, bias_i in zip(self._gains, k, bias):
+            kp[:] = k_i
+            kv[:] = bias_i
+        np.matmul(cmd[:, : self.n_joints], self._incidence_t, out=self._ctrl)
 
-        qpos, qvel = self._qpos, self._qvel
-        x_start = qpos[:, 0].copy()
-        warnings_before = self.batch.warning[..., 0].sum(-1)
-        unstable = np.zeros(B, dtype=bool)
-        try:
-            self.batch.rollout(N, control=control, record=tuple(self._record), out=self._record)
+    def _rollout(self) -> np.ndarray:
+        """Run N_step substeps of every env, recording sensors; unstable envs [B] (bool)."""
+        unstable = np.zeros(self.num_envs, dtype=bool)
+        warnings = self._warnings
+        before = warnings.sum(-1)
+        try:  # controls are held: ctrl stays as _set_impedance wrote it
+            self.batch.rollout(self.n_step, control=None, record=self._record_items, out=self._record)
         except mjbatch.SimulationError as err:
             unstable[err.ids] = True
+        # MuJoCo warns (and resets the env) on a NaN or diverging state; a non-finite
+        # physics state (qpos, qvel, ctrl, ...) it did not catch is unstable too.
+        unstable |= (warnings.sum(-1) > before) | ~np.isfinite(self.batch.state.sum(-1))
+        return unstable
+
+    def _reward_terms(self, trace: np.ndarray, velocity: np.ndarray, healthy: np.ndarray) -> list:
+        """Each term of self.term_names, [B] arrays (SPEC §6), from the sensor trace [B, N, ns]."""
+        s, w, vd, n = self.body.sensors, self.weights, self.target_velocity, self.n_step
+        forward = np.where(velocity <= vd, velocity, 2 * vd - velocity)
+        torque_sq = np.square(trace[:, :, s["torque"]]).sum(1)  # [B, nj]: Σ_substeps τ²
+        if not self.is_biped:
+            ctrl = -w["ctrl_weight"] / n * torque_sq.sum(-1)
+            knee = -w["knee_weight"] / n * (trace[:, :, s["angle"].start + self.knee] > 0).sum(-1)
+            return [healthy, forward, ctrl, knee]
+        ctrl = [-w["ctrl_weight"] / n * torque_sq[:, idx].sum(-1) for idx in self.legs.values()]
+        order = self._foot_x_order()
+        swapped = (order != 0) & (self._foot_order != 0) & (order != self._foot_order)
+        self._foot_order[:] = np.where(order != 0, order, self._foot_order)
+        cross = w["cross_weight"] * self.control_hz * swapped
+        airborne = ~(trace[:, :, s["ground"]] > 0).any(-1)  # [B, N]: both shanks off the ground
+        ground = -w["ground_weight"] / n * airborne.sum(-1)
+        return [healthy, forward, *ctrl, cross, ground]
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self._set_impedance(self._check_command(tensordict.get("command")))
+        qpos, qvel = self._qpos, self._qvel
+        x_start = qpos[:, 0].copy()
+        unstable = self._rollout()
         trace = self._record["sensordata"]
-        unstable |= self.batch.warning[..., 0].sum(-1) > warnings_before
-        unstable |= ~np.isfinite(qpos.sum(-1) + qvel.sum(-1) + trace.sum((-1, -2)))
 
-        s = self.body.sensors
-        angle, torque = trace[:, :, s["angle"]], trace[:, :, s["torque"]]
-        velocity = (qpos[:, 0] - x_start) / self.control_period
+        velocity = (qpos[:, 0] - x_start) * self.control_hz  # m/s, mean over the period
         z_pitch = qpos[:, 1:3]
-        healthy = ((self._healthy_low < z_pitch) & (z_pitch < self._healthy_high)).all(-1)
-        healthy &= ~unstable
-        vd, w = self.target_velocity, self.weights
-        terms = {
-            "healthy": healthy.astype(np.float64),
-            "forward": np.where(velocity <= vd, velocity, 2 * vd - velocity),
-        }
-        if self.is_biped:
-            for side, idx in self.legs.items():
-                leg = torque[:, :, idx]
-                terms[f"ctrl_{side}"] = -w["ctrl_weight"] / N * np.einsum("bnj,bnj->b", leg, leg)
-            order = self._foot_x_order(np.arange(B))
-            swapped = (order != 0) & (self._foot_order != 0) & (order != self._foot_order)
-            self._foot_order = np.where(order != 0, order, self._foot_order)
-            terms["cross"] = w["cross_weight"] * self.control_hz * swapped
-            contact = trace[:, :, s["ground"]] > 0
-            terms["ground"] = -w["ground_weight"] / N * np.count_nonzero(~contact.any(-1), axis=-1)
-        else:
-            terms["ctrl"] = -w["ctrl_weight"] / N * np.einsum("bnj,bnj->b", torque, torque)
-            terms["knee"] = -w["knee_weight"] / N * np.count_nonzero(angle[:, :, self.knee] > 0, axis=-1)
+        healthy = ((self._healthy_low < z_pitch) & (z_pitch < self._healthy_high)).all(-1) & ~unstable
+        terms = self._reward_terms(trace, velocity, healthy)
+        self._steps[:] += 1  # in place: EnvBase is an nn.Module, whose setattr is slow
 
-        self._steps += 1
+        # scalars [n_terms + 2, B, 1]: each term, then reward (their sum) and forward velocity
+        nt = len(terms)
+        scalars = np.empty((nt + 2, self.num_envs, 1), dtype=np.float32)
+        for i, term in enumerate(terms):
+            scalars[i, :, 0] = term
+        scalars[nt + 1, :, 0] = velocity
+        state = self.state_from_physics(qpos, qvel)
+        if unstable.any():
+            scalars[:, unstable] = 0.0
+            state[unstable] = 0.0
+        scalars[nt] = scalars[:nt].sum(0)
         terminated = ~healthy
         truncated = (self._steps >= self.max_steps) & ~terminated
-        # One float and one bool buffer, sliced: a tensor per key costs more than the maths.
-        ns = self.n_state
-        values = np.empty((B, ns + 2 + len(terms)), dtype=np.float32)
-        values[:, :ns] = self.state_from_physics(qpos, qvel)
-        values[:, ns + 1] = velocity
-        for i, term in enumerate(terms.values()):
-            values[:, ns + 2 + i] = term
-        if unstable.any():
-            values[unstable] = 0.0
-        values[:, ns] = values[:, ns + 2 :].sum(-1)  # reward: the sum of its terms
-        values = torch.from_numpy(values).to(self.device)
-        flags = torch.from_numpy(
-            np.stack([unstable, terminated | truncated, terminated, truncated], axis=1)
-        ).to(self.device)
+        flags = np.empty((4, self.num_envs, 1), dtype=bool)
+        for i, flag in enumerate((unstable, terminated | truncated, terminated, truncated)):
+            flags[i, :, 0] = flag
+
+        tensor = torch.from_numpy if self._on_cpu else self._tensor_of
         out = {
-            "state": values[:, :ns],
-            "reward": values[:, ns : ns + 1],
-            "forward_velocity": values[:, ns + 1 : ns + 2],
+            "state": tensor(state),
+            "reward": tensor(scalars[nt]),
+            "forward_velocity": tensor(scalars[nt + 1]),
             "reward_terms": self._unsafe_td(
-                dict(zip(self.term_names, values[:, ns + 2 :].split(1, dim=1)))
+                {name: tensor(scalars[i]) for i, name in enumerate(self.term_names)}
             ),
-            "unstable": flags[:, 0:1],
-            "done": flags[:, 1:2],
-            "terminated": flags[:, 2:3],
-            "truncated": flags[:, 3:4],
+            "unstable": tensor(flags[0]),
+            "done": tensor(flags[1]),
+            "terminated": tensor(flags[2]),
+            "truncated": tensor(flags[3]),
         }
         if self.record_substeps:
             substeps = {
-                "joint_angle": self._tensor(angle),
-                "joint_velocity": self._tensor(trace[:, :, s["velocity"]]),
-                "joint_torque": self._tensor(torque),
+                "joint_angle": self._tensor(trace[:, :, self.body.sensors["angle"]]),
+                "joint_velocity": self._tensor(trace[:, :, self.body.sensors["velocity"]]),
+                "joint_torque": self._tensor(trace[:, :, self.body.sensors["torque"]]),
                 "qpos": self._tensor(self._record["qpos"]),
             }
             if self.is_biped:
-                substeps["ground_contact"] = self._tensor(contact, torch.bool)
+                substeps["ground_contact"] = self._tensor(trace[:, :, self.body.sensors["ground"]] > 0, torch.bool)
             out["substeps"] = self._unsafe_td(substeps)
         return self._unsafe_td(out)
+
+    def _tensor_of(self, array: np.ndarray) -> torch.Tensor:
+        """A numpy array this step made as a tensor on self.device (not the CPU)."""
+        return torch.from_numpy(array).to(self.device)
 
     def _unsafe_td(self, entries: dict) -> TensorDict:
         """A TensorDict of tensors we built with the right batch size and device.
