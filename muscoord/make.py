@@ -11,6 +11,7 @@ import re
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
 from torchrl.envs import Compose, TransformedEnv
 
 from muscoord.config import ConfigError, check_choice, group_options, load_group
@@ -21,6 +22,34 @@ from muscoord.observations import make_condition
 TERRAINS = ("uneven", "flat")
 
 
+class ComposedEnv(TransformedEnv):
+    """The `TransformedEnv` of a `LeggedEnv`, with a direct `step` for the common call.
+
+    `EnvBase.step` and `TransformedEnv._step` spend about as long per control step as
+    the env's own bookkeeping (shape asserts, partial-step and preset handling, and
+    completing missing done keys twice), which at 20 Hz is a third of the physics.
+    `LeggedEnv` always emits `done`, `terminated`, `truncated` and `reward` with their
+    spec shapes, so for an input without `_step` (partial steps) or `next` (presets),
+    and without type checks, the step is: inverse transforms, base step, transforms.
+    Anything else goes through TorchRL's own `step`. A test holds both to the same
+    outputs.
+    """
+
+    def step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        keys = tensordict.keys()
+        if (
+            "_step" in keys
+            or "next" in keys
+            or self.run_type_checks
+            or tensordict.batch_size != self.base_env.batch_size
+        ):
+            return super().step(tensordict)
+        data_in = self.transform.inv(tensordict)
+        next_data = self.transform._step(data_in, self.base_env._step(data_in))
+        tensordict.set("next", next_data)
+        return tensordict
+
+
 def build_env(
     cfg: DictConfig,
     *,
@@ -29,7 +58,7 @@ def build_env(
     terrain: str | None = None,
     record_substeps: bool = False,
     device: str = "cpu",
-) -> TransformedEnv:
+) -> ComposedEnv:
     """The env of `cfg` (with cfg.task, cfg.controller, cfg.obs, cfg.freq).
 
     terrain: "uneven" | "flat", or None for the task config's `terrain.flat`.
@@ -65,7 +94,7 @@ def build_env(
         muscles=task.muscles,
     )
     condition = make_condition(obs_name, n_joints=base.n_joints, allowed=allowed)
-    return TransformedEnv(base, Compose(controller, *condition))
+    return ComposedEnv(base, Compose(controller, *condition))
 
 
 def _controller_cfg(controller) -> DictConfig:

@@ -1,9 +1,12 @@
 """Acceptance 1: check_env_specs for every body x controller x condition x frequency."""
 
 import pytest
+import torch
+from torchrl.envs import RewardSum, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from muscoord import make_env
+from muscoord.make import ComposedEnv
 from tests.conftest import BIPED_CONDITIONS, MONOPED_CONDITIONS, SPEC_ACTION_DIM
 
 CELLS = [("monoped", c, o) for c in ("mc", "mo", "fi300") for o in MONOPED_CONDITIONS] + [
@@ -43,3 +46,33 @@ def test_record_substeps_specs(task):
     names = {"monoped": {"healthy", "forward", "ctrl", "knee"},
              "biped": {"healthy", "forward", "ctrl_left", "ctrl_right", "cross", "ground"}}[task]
     assert set(td["next", "reward_terms"].keys()) == names
+
+
+def _random_policy(action_dim, seed):
+    g = torch.Generator().manual_seed(seed)
+
+    def policy(td):
+        return td.set("action", torch.rand(*td.batch_size, action_dim, generator=g) * 2 - 1)
+
+    return policy
+
+
+@pytest.mark.parametrize("task,obs", [("monoped", "delayed"), ("monoped", "substituted"), ("biped", "nominal")])
+def test_direct_step_equals_torchrl_step(task, obs):
+    """ComposedEnv.step's direct path gives exactly what TorchRL's TransformedEnv.step gives,
+    over episodes with falls and partial resets, with training's RewardSum appended."""
+    fast = make_env(task, "mc", obs, freq=20, num_envs=3, seed=4)
+    other = make_env(task, "mc", obs, freq=20, num_envs=3, seed=4)
+    reference = TransformedEnv(other.base_env, other.transform.clone())
+    assert type(fast) is ComposedEnv and type(reference) is TransformedEnv
+    for env in (fast, reference):
+        env.append_transform(RewardSum(in_keys=["reward"], out_keys=["episode_reward"]))
+    d_a = fast.action_spec.shape[-1]
+    runs = [
+        env.rollout(120, _random_policy(d_a, seed=9), break_when_any_done=False)
+        for env in (fast, reference)
+    ]
+    assert runs[0]["next", "done"].any(), "no episode ended: resets untested"
+    assert set(runs[0].keys(True, True)) == set(runs[1].keys(True, True))
+    for key in runs[1].keys(True, True):
+        torch.testing.assert_close(runs[0][key], runs[1][key], rtol=0, atol=0, msg=str(key))
