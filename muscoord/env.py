@@ -416,9 +416,9 @@ class LeggedEnv(EnvBase):
         return torch.from_numpy(array).to(self.device)
 
     def _unsafe_td(self, entries: dict) -> TensorDict:
-        """A TensorDict of tensors we built with the right batch size and device.
+        """A TensorDict of tensors (and TensorDicts) we built with the right batch size and device.
 
         Skips TensorDict's per-entry validation, which costs more per control step
         than all the reward maths (tensordict's own fast path, used by TorchRL).
         """
-        return TensorDict._new_unsafe(entries, batch_size=self.batch_size, device=self.device)
+        return TensorDict._new_unsafe(entries, batch_size=self.batch_size, device=self.device, nested=False)

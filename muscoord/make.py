@@ -36,16 +36,16 @@ class ComposedEnv(TransformedEnv):
     """
 
     def step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        keys = tensordict.keys()
+        base, keys = self.base_env, tensordict.keys()
         if (
             "_step" in keys
             or "next" in keys
-            or self.run_type_checks
-            or tensordict.batch_size != self.base_env.batch_size
+            or self._run_type_checks  # the attribute behind run_type_checks, read directly
+            or tensordict.batch_size != base.batch_size
         ):
             return super().step(tensordict)
         data_in = self.transform.inv(tensordict)
-        next_data = self.transform._step(data_in, self.base_env._step(data_in))
+        next_data = self.transform._step(data_in, base._step(data_in))
         tensordict.set("next", next_data)
         return tensordict
 
