@@ -5,7 +5,7 @@
 (a) a bare C loop, `mujoco.mj_step(model, data, nstep)` on one MjData, and
 (b) our composed TorchRL env, `env.step` per control period,
 and reports simulated substeps per second of each (all envs counted for (b)), best of
-`repeats` interleaved runs, each from episode 0 of seed 0 (same terrain, same start).
+`repeats` interleaved rounds, each run from episode 0 of seed 0 (same terrain, same start).
 """
 
 from __future__ import annotations
@@ -61,33 +61,34 @@ def _time_bare(env, control_steps: int) -> float:
     return time.perf_counter() - start
 
 
-def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 3, seconds: float = 20.0):
-    """Rows of {freq, num_envs, bare_sps, env_sps, ratio, speedup}: substeps per second."""
+def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 15, seconds: float = 20.0):
+    """Rows of {freq, num_envs, threads, bare_sps, env_sps, ratio, speedup}: substeps per second.
+
+    Per frequency, each round times the bare loop and then the env at every `num_envs`,
+    so that all of them see the same machine load; each keeps its best round. `ratio`
+    is env / bare, `speedup` env / the first `num_envs` env (all envs' substeps counted).
+    """
     rows = []
     for hz in freqs:
-        one_env_sps = None
-        for n in num_envs:
-            env = make_env("monoped", "mc", "nominal", freq=hz, num_envs=n, seed=0)
-            base = env.base_env
-            steps = int(round(seconds * hz))
-            action = _standing_action(env)
-            substeps = steps * base.n_step
-            bare, ours = float("inf"), float("inf")
-            for _ in range(repeats):  # interleaved, so both see the same machine load
-                bare = min(bare, _time_bare(env, steps))
-                ours = min(ours, _time_env(env, action, steps))
-            env_sps = substeps * n / ours
-            if one_env_sps is None:
-                one_env_sps = env_sps
+        envs = [make_env("monoped", "mc", "nominal", freq=hz, num_envs=n, seed=0) for n in num_envs]
+        steps = int(round(seconds * hz))
+        substeps = steps * envs[0].base_env.n_step
+        actions = [_standing_action(env) for env in envs]
+        bare, ours = float("inf"), [float("inf")] * len(envs)
+        for _ in range(repeats):
+            bare = min(bare, _time_bare(envs[0], steps))
+            ours = [min(best, _time_env(env, a, steps)) for best, env, a in zip(ours, envs, actions)]
+        env_sps = [substeps * n / t for n, t in zip(num_envs, ours)]
+        for n, env, sps in zip(num_envs, envs, env_sps):
             rows.append(
                 {
                     "freq": hz,
                     "num_envs": n,
-                    "threads": base.batch.nthread,
+                    "threads": env.base_env.batch.nthread,
                     "bare_sps": substeps / bare,
-                    "env_sps": env_sps,
-                    "ratio": env_sps / (substeps / bare),
-                    "speedup": env_sps / one_env_sps,
+                    "env_sps": sps,
+                    "ratio": sps / (substeps / bare),
+                    "speedup": sps / env_sps[0],
                 }
             )
     return rows

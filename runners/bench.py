@@ -15,19 +15,25 @@ import platform
 
 from muscoord.benchmarks import env_benchmark, format_env_table, format_train_table, train_benchmark
 
+# An env run is a 20 s episode (under a second): many of them, so that the best of each
+# contender comes from a quiet moment of a machine whose speed drifts.
+ENV_REPEATS = 15
+TRAIN_REPEATS = 3
+
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m runners.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("what", choices=["env", "train"], help="which benchmark to run")
-    parser.add_argument("--repeats", type=int, default=3, help="best of this many runs (default 3)")
+    parser.add_argument("--repeats", type=int, default=None,
+                        help=f"best of this many interleaved runs (default: env {ENV_REPEATS}, train {TRAIN_REPEATS})")
     args = parser.parse_args(argv)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
           f"python {platform.python_version()}")
     if args.what == "env":
-        print(format_env_table(env_benchmark(repeats=args.repeats)))
+        print(format_env_table(env_benchmark(repeats=args.repeats or ENV_REPEATS)))
     elif args.what == "train":
-        print(format_train_table(train_benchmark(repeats=args.repeats)))
+        print(format_train_table(train_benchmark(repeats=args.repeats or TRAIN_REPEATS)))
 
 
 if __name__ == "__main__":
