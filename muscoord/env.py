@@ -306,7 +306,9 @@ class LeggedEnv(EnvBase):
                 f"impedance command of shape {tuple(command.shape)}; expected {tuple(self._command_shape)} "
                 f"= [num_envs, {self.n_joints} θ_eq + {self.n_pairs} pair stiffnesses]"
             )
-        cmd = (command.detach() if self._on_cpu else command.detach().cpu()).numpy().astype(np.float64)
+        if command.requires_grad or command.device.type != "cpu":
+            command = command.detach().cpu()
+        cmd = command.numpy().astype(np.float64)
         if not np.isfinite(cmd.sum()):  # NaN and ±inf reach the sum
             raise ValueError(f"impedance command holds NaN or inf: {cmd.tolist()}")
         if cmd[:, self.n_joints :].min() < 0:
