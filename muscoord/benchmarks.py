@@ -6,6 +6,8 @@
 (b) our composed TorchRL env, `env.step` per control period,
 and reports simulated substeps per second of each (all envs counted for (b)), best of
 `repeats` interleaved rounds, each run from episode 0 of seed 0 (same terrain, same start).
+It also times (c) the env's `mujoco.batch` rollouts alone, so that the speedup of many envs
+can be read against what the physics itself gains from the thread pool.
 """
 
 from __future__ import annotations
@@ -42,6 +44,19 @@ def _time_env(env, action, control_steps: int) -> float:
     return time.perf_counter() - start
 
 
+def _time_physics(env, control_steps: int) -> float:
+    """The env's substeps alone: `mujoco.batch` rollouts of all its envs, no Python step."""
+    base = env.base_env
+    env.set_seed(0)
+    env.reset()
+    command = np.concatenate([np.zeros(base.n_joints), np.full(base.n_pairs, STAND_STIFFNESS)])
+    base._set_impedance(np.tile(command, (base.num_envs, 1)))
+    start = time.perf_counter()
+    for _ in range(control_steps):
+        base.batch.rollout(base.n_step, control=None, record=base._record_items, out=base._record)
+    return time.perf_counter() - start
+
+
 def _time_bare(env, control_steps: int) -> float:
     """mj_step in C on a copy of env 0's model, from env 0's initial state, same gains."""
     base = env.base_env
@@ -62,11 +77,13 @@ def _time_bare(env, control_steps: int) -> float:
 
 
 def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 15, seconds: float = 20.0):
-    """Rows of {freq, num_envs, threads, bare_sps, env_sps, ratio, speedup}: substeps per second.
+    """Rows of {freq, num_envs, threads, bare_sps, env_sps, ratio, speedup, physics_speedup}.
 
-    Per frequency, each round times the bare loop and then the env at every `num_envs`,
-    so that all of them see the same machine load; each keeps its best round. `ratio`
-    is env / bare, `speedup` env / the first `num_envs` env (all envs' substeps counted).
+    Per frequency, each round times the bare loop, then the env at every `num_envs`, then
+    the env's rollouts alone, so that all of them see the same machine load; each keeps its
+    best round. *_sps are substeps per second (all envs' substeps counted); `ratio` is
+    env / bare, `speedup` env / the first `num_envs` env, `physics_speedup` the same for the
+    rollouts alone.
     """
     rows = []
     for hz in freqs:
@@ -74,12 +91,15 @@ def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 15, seconds: fl
         steps = int(round(seconds * hz))
         substeps = steps * envs[0].base_env.n_step
         actions = [_standing_action(env) for env in envs]
-        bare, ours = float("inf"), [float("inf")] * len(envs)
+        inf = float("inf")
+        bare, ours, physics = inf, [inf] * len(envs), [inf] * len(envs)
         for _ in range(repeats):
             bare = min(bare, _time_bare(envs[0], steps))
             ours = [min(best, _time_env(env, a, steps)) for best, env, a in zip(ours, envs, actions)]
+            physics = [min(best, _time_physics(env, steps)) for best, env in zip(physics, envs)]
         env_sps = [substeps * n / t for n, t in zip(num_envs, ours)]
-        for n, env, sps in zip(num_envs, envs, env_sps):
+        physics_sps = [substeps * n / t for n, t in zip(num_envs, physics)]
+        for n, env, sps, phys in zip(num_envs, envs, env_sps, physics_sps):
             rows.append(
                 {
                     "freq": hz,
@@ -89,6 +109,7 @@ def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 15, seconds: fl
                     "env_sps": sps,
                     "ratio": sps / (substeps / bare),
                     "speedup": sps / env_sps[0],
+                    "physics_speedup": phys / physics_sps[0],
                 }
             )
     return rows
@@ -96,13 +117,14 @@ def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 15, seconds: fl
 
 def format_env_table(rows) -> str:
     lines = [
-        "| ν_c (Hz) | num_envs | threads | bare mj_step (substeps/s) | our env (substeps/s) | env / bare | vs 1 env |",
-        "|---:|---:|---:|---:|---:|---:|---:|",
+        "| ν_c (Hz) | num_envs | threads | bare mj_step (substeps/s) | our env (substeps/s) | env / bare "
+        "| vs 1 env | its substeps alone, vs 1 env |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['freq']} | {r['num_envs']} | {r['threads']} | {r['bare_sps']:,.0f} | "
-            f"{r['env_sps']:,.0f} | {r['ratio']:.2f} | {r['speedup']:.2f}x |"
+            f"{r['env_sps']:,.0f} | {r['ratio']:.2f} | {r['speedup']:.2f}x | {r['physics_speedup']:.2f}x |"
         )
     return "\n".join(lines)
 

@@ -1,0 +1,19 @@
+"""The benchmark code runs and its rows are consistent (speed itself is measured by
+`python -m runners.bench`, never asserted in tests)."""
+
+import pytest
+
+from muscoord.benchmarks import env_benchmark, format_env_table
+
+
+def test_env_benchmark_rows():
+    rows = env_benchmark(freqs=(20,), num_envs=(1, 2), repeats=1, seconds=0.5)
+    assert [(r["freq"], r["num_envs"]) for r in rows] == [(20, 1), (20, 2)]
+    assert rows[0]["bare_sps"] == rows[1]["bare_sps"]  # one bare loop per round, shared
+    for r in rows:
+        assert r["env_sps"] > 0 and r["ratio"] == pytest.approx(r["env_sps"] / r["bare_sps"])
+    assert rows[0]["speedup"] == 1.0
+    assert rows[1]["speedup"] == pytest.approx(rows[1]["env_sps"] / rows[0]["env_sps"])
+    table = format_env_table(rows)
+    assert table.count("\n") == 3 and "| 20 | 2 |" in table
+    assert rows[0]["physics_speedup"] == 1.0 and rows[1]["physics_speedup"] > 0
