@@ -129,6 +129,69 @@ def format_env_table(rows) -> str:
     return "\n".join(lines)
 
 
+# ---------------------------------------------------------------------------- step
+# `step_breakdown` (`python -m runners.bench step`): where one control step of the
+# composed env goes, for the same standing monoped, 1 env: timers around the substeps
+# in C, the env's own `_step`, the inverse transforms (the controller, with TorchRL's
+# clone of the input) and the forward transforms (the observation), in the best of
+# `repeats` 20 s episodes. The rest is the call itself and the loop.
+
+
+def step_breakdown(freq: int = 3, repeats: int = 15, seconds: float = 20.0) -> dict:
+    """{part: microseconds per control step}, in the order of STEP_PARTS, then rest, total."""
+    env = make_env("monoped", "mc", "nominal", freq=freq, num_envs=1, seed=0)
+    base = env.base_env
+    action, steps = _standing_action(env), int(round(seconds * freq))
+    spent = {}
+    for label, owner, name in (
+        ("substeps (mujoco.batch, C)", base.batch, "rollout"),
+        ("env step, all", base, "_step"),
+        ("controller (inverse transforms)", env.transform, "inv"),
+        ("observation (transforms)", env.transform, "_step"),
+    ):
+        setattr(owner, name, _timed(getattr(owner, name), spent, label))  # on this env only
+    best = None
+    for _ in range(repeats):
+        spent.clear()
+        total = _time_env(env, action, steps)
+        if best is None or total < best["total"]:
+            best = {**spent, "total": total}
+    us = {k: v / steps * 1e6 for k, v in best.items()}
+    parts = {
+        "substeps (mujoco.batch, C)": us["substeps (mujoco.batch, C)"],
+        "env step, without its substeps": us["env step, all"] - us["substeps (mujoco.batch, C)"],
+        "controller (inverse transforms)": us["controller (inverse transforms)"],
+        "observation (transforms)": us["observation (transforms)"],
+    }
+    parts["rest (step call, loop)"] = us["total"] - sum(parts.values())
+    parts["total"] = us["total"]
+    return parts
+
+
+def _timed(fn, spent: dict, label: str):
+    def timed(*args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            spent[label] = spent.get(label, 0.0) + time.perf_counter() - start
+
+    return timed
+
+
+def format_step_table(parts: dict, freq: int = 3) -> str:
+    total = parts["total"]
+    lines = [
+        f"One control step of the composed env at {freq} Hz (monoped MC nominal, 1 env), best 20 s episode",
+        "",
+        "| part | µs per step | share |",
+        "|---|---:|---:|",
+    ]
+    for k, v in parts.items():
+        lines.append(f"| {k} | {v:,.0f} | {v / total:.1%} |")
+    return "\n".join(lines)
+
+
 # ---------------------------------------------------------------------------- train
 # `train_benchmark` (`python -m runners.bench train`): the learner on monoped MC at 5 Hz
 # (observation 11, action 8), SAC 256 x 256 ReLU, batch 256, as conf/algo/sac.yaml.

@@ -2,6 +2,8 @@
 
 env: simulated substeps per second of a bare C loop of mj_step against our env,
      1 and 8 envs, at 3 and 20 Hz (muscoord.benchmarks.env_benchmark).
+step: where one control step of the env goes: substeps, the env's bookkeeping, the
+     controller and observation transforms (muscoord.benchmarks.step_breakdown).
 train: SAC gradient updates per second, ours against stable-baselines3's SAC.train
      (optional: pip install -e ".[bench]"), and training frames per second against
      1 / (env + update time) (muscoord.benchmarks.train_benchmark).
@@ -13,7 +15,14 @@ import argparse
 import os
 import platform
 
-from muscoord.benchmarks import env_benchmark, format_env_table, format_train_table, train_benchmark
+from muscoord.benchmarks import (
+    env_benchmark,
+    format_env_table,
+    format_step_table,
+    format_train_table,
+    step_breakdown,
+    train_benchmark,
+)
 
 # An env run is a 20 s episode (under a second): many of them, so that the best of each
 # contender comes from a quiet moment of a machine whose speed drifts.
@@ -24,7 +33,8 @@ TRAIN_REPEATS = 3
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m runners.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("what", choices=["env", "train"], help="which benchmark to run")
+    parser.add_argument("what", choices=["env", "step", "train"], help="which benchmark to run")
+    parser.add_argument("--freq", type=int, default=3, help="step: the control frequency, Hz (default 3)")
     parser.add_argument("--repeats", type=int, default=None,
                         help=f"best of this many interleaved runs (default: env {ENV_REPEATS}, train {TRAIN_REPEATS})")
     args = parser.parse_args(argv)
@@ -32,6 +42,9 @@ def main(argv=None) -> None:
           f"python {platform.python_version()}")
     if args.what == "env":
         print(format_env_table(env_benchmark(repeats=args.repeats or ENV_REPEATS)))
+    elif args.what == "step":
+        parts = step_breakdown(freq=args.freq, repeats=args.repeats or ENV_REPEATS)
+        print(format_step_table(parts, freq=args.freq))
     elif args.what == "train":
         print(format_train_table(train_benchmark(repeats=args.repeats or TRAIN_REPEATS)))
 

@@ -3,7 +3,7 @@
 
 import pytest
 
-from muscoord.benchmarks import env_benchmark, format_env_table
+from muscoord.benchmarks import env_benchmark, format_env_table, format_step_table, step_breakdown
 
 
 def test_env_benchmark_rows():
@@ -17,3 +17,12 @@ def test_env_benchmark_rows():
     table = format_env_table(rows)
     assert table.count("\n") == 3 and "| 20 | 2 |" in table
     assert rows[0]["physics_speedup"] == 1.0 and rows[1]["physics_speedup"] > 0
+
+
+def test_step_breakdown_parts_add_up():
+    parts = step_breakdown(freq=20, repeats=1, seconds=0.5)
+    assert list(parts)[0] == "substeps (mujoco.batch, C)" and list(parts)[-1] == "total"
+    pieces = [v for k, v in parts.items() if k != "total"]
+    assert sum(pieces) == pytest.approx(parts["total"])
+    assert all(v > 0 for k, v in parts.items() if k != "rest (step call, loop)")
+    assert "| total |" in format_step_table(parts, freq=20)
