@@ -45,7 +45,7 @@ def _time_env(env, action, control_steps: int) -> float:
 
 
 def _time_physics(env, control_steps: int) -> float:
-    """The env's substeps alone: `mujoco.batch` rollouts of all its envs, no Python step."""
+    """The env's substeps alone: `LeggedEnv._rollout` of all its envs, no rest of the step."""
     base = env.base_env
     env.set_seed(0)
     env.reset()
@@ -53,7 +53,7 @@ def _time_physics(env, control_steps: int) -> float:
     base._set_impedance(np.tile(command, (base.num_envs, 1)))
     start = time.perf_counter()
     for _ in range(control_steps):
-        base.batch.rollout(base.n_step, control=None, record=base._record_items, out=base._record)
+        base._rollout()
     return time.perf_counter() - start
 
 
@@ -138,7 +138,8 @@ def format_env_table(rows) -> str:
 
 
 def step_breakdown(freq: int = 3, repeats: int = 15, seconds: float = 20.0) -> dict:
-    """{part: microseconds per control step}, in the order of STEP_PARTS, then rest, total."""
+    """{part: microseconds per control step}: substeps, the env step without them,
+    controller, observation, rest, total (the parts add up to the total)."""
     env = make_env("monoped", "mc", "nominal", freq=freq, num_envs=1, seed=0)
     base = env.base_env
     action, steps = _standing_action(env), int(round(seconds * freq))

@@ -115,8 +115,6 @@ class ImpedanceController(Transform):
         if w.device != action.device or w.dtype != action.dtype:
             w, b = w.to(action), b.to(action)
         a = action.clamp(-1.0, 1.0)
-        if a.ndim == 2:  # [B, d_a], the env's step
-            return torch.addmm(b, a, w)
         return torch.addmm(b, a.reshape(-1, w.shape[0]), w).reshape(*a.shape[:-1], w.shape[1])
 
     def _inv_apply_transform(self, action: torch.Tensor) -> torch.Tensor:

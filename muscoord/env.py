@@ -225,11 +225,6 @@ class LeggedEnv(EnvBase):
     def num_envs(self) -> int:
         return self.batch_size[0]
 
-    @property
-    def control_period(self) -> float:
-        """T = 1/ν_c, seconds."""
-        return self.n_step / self.sim_hz
-
     def state_from_physics(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         """s = [qpos without x, clip(qvel)]: float32 [B, n_state] (SPEC §5), from [B, nq], [B, nv]."""
         nq1, clip = qpos.shape[-1] - 1, self.qvel_clip
