@@ -77,13 +77,15 @@ def _time_bare(env, control_steps: int) -> float:
 
 
 def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 15, seconds: float = 20.0):
-    """Rows of {freq, num_envs, threads, bare_sps, env_sps, ratio, speedup, physics_speedup}.
+    """Rows of {freq, num_envs, threads, bare_sps, env_sps, ratio, paired_ratio, speedup,
+    physics_speedup}.
 
     Per frequency, each round times the bare loop, then the env at every `num_envs`, then
-    the env's rollouts alone, so that all of them see the same machine load; each keeps its
-    best round. *_sps are substeps per second (all envs' substeps counted); `ratio` is
-    env / bare, `speedup` env / the first `num_envs` env, `physics_speedup` the same for the
-    rollouts alone.
+    the env's rollouts alone, so that all of them see the same machine load. *_sps are the
+    best round's substeps per second (all envs' substeps counted); `ratio` is best env /
+    best bare, `paired_ratio` the median over rounds of env / bare within a round (robust
+    to the machine's drift between rounds), `speedup` env / the first `num_envs` env and
+    `physics_speedup` the same for the rollouts alone.
     """
     rows = []
     for hz in freqs:
@@ -91,25 +93,28 @@ def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 15, seconds: fl
         steps = int(round(seconds * hz))
         substeps = steps * envs[0].base_env.n_step
         actions = [_standing_action(env) for env in envs]
-        inf = float("inf")
-        bare, ours, physics = inf, [inf] * len(envs), [inf] * len(envs)
+        bare, ours, physics = [], [], []  # seconds per round; ours, physics: [round][env]
         for _ in range(repeats):
-            bare = min(bare, _time_bare(envs[0], steps))
-            ours = [min(best, _time_env(env, a, steps)) for best, env, a in zip(ours, envs, actions)]
-            physics = [min(best, _time_physics(env, steps)) for best, env in zip(physics, envs)]
-        env_sps = [substeps * n / t for n, t in zip(num_envs, ours)]
-        physics_sps = [substeps * n / t for n, t in zip(num_envs, physics)]
-        for n, env, sps, phys in zip(num_envs, envs, env_sps, physics_sps):
+            bare.append(_time_bare(envs[0], steps))
+            ours.append([_time_env(env, a, steps) for env, a in zip(envs, actions)])
+            physics.append([_time_physics(env, steps) for env in envs])
+        bare, ours, physics = np.array(bare), np.array(ours), np.array(physics)
+        n = np.array(num_envs)
+        env_sps = substeps * n / ours.min(0)
+        physics_sps = substeps * n / physics.min(0)
+        paired = np.median(n * bare[:, None] / ours, axis=0)
+        for i, env in enumerate(envs):
             rows.append(
                 {
                     "freq": hz,
-                    "num_envs": n,
+                    "num_envs": num_envs[i],
                     "threads": env.base_env.batch.nthread,
-                    "bare_sps": substeps / bare,
-                    "env_sps": sps,
-                    "ratio": sps / (substeps / bare),
-                    "speedup": sps / env_sps[0],
-                    "physics_speedup": phys / physics_sps[0],
+                    "bare_sps": substeps / bare.min(),
+                    "env_sps": float(env_sps[i]),
+                    "ratio": float(env_sps[i] * bare.min() / substeps),
+                    "paired_ratio": float(paired[i]),
+                    "speedup": float(env_sps[i] / env_sps[0]),
+                    "physics_speedup": float(physics_sps[i] / physics_sps[0]),
                 }
             )
     return rows
@@ -118,13 +123,14 @@ def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 15, seconds: fl
 def format_env_table(rows) -> str:
     lines = [
         "| ν_c (Hz) | num_envs | threads | bare mj_step (substeps/s) | our env (substeps/s) | env / bare "
-        "| vs 1 env | its substeps alone, vs 1 env |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| env / bare, median of rounds | vs 1 env | its substeps alone, vs 1 env |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['freq']} | {r['num_envs']} | {r['threads']} | {r['bare_sps']:,.0f} | "
-            f"{r['env_sps']:,.0f} | {r['ratio']:.2f} | {r['speedup']:.2f}x | {r['physics_speedup']:.2f}x |"
+            f"{r['env_sps']:,.0f} | {r['ratio']:.2f} | {r['paired_ratio']:.2f} | {r['speedup']:.2f}x | "
+            f"{r['physics_speedup']:.2f}x |"
         )
     return "\n".join(lines)
 

@@ -12,6 +12,7 @@ def test_env_benchmark_rows():
     assert rows[0]["bare_sps"] == rows[1]["bare_sps"]  # one bare loop per round, shared
     for r in rows:
         assert r["env_sps"] > 0 and r["ratio"] == pytest.approx(r["env_sps"] / r["bare_sps"])
+        assert r["paired_ratio"] > 0
     assert rows[0]["speedup"] == 1.0
     assert rows[1]["speedup"] == pytest.approx(rows[1]["env_sps"] / rows[0]["env_sps"])
     table = format_env_table(rows)
