@@ -139,7 +139,7 @@ class LeggedEnv(EnvBase):
         if self.record_substeps:  # the full pose after each substep, for rendering
             self._record["qpos"] = np.empty((num_envs, self.n_step, body.model.nq))
         self._record_items = tuple(self._record)
-        self._warnings = self.batch.warning[:, :, 0]  # live: MuJoCo's warning counters per env
+        self._warnings = self.batch.warning[:, :, 1]  # live: MuJoCo's warning counts per env ((lastinfo, number) pairs)
         self._command_shape = torch.Size([num_envs, self.n_joints + self.n_pairs])
         self._on_cpu = self.device is None or self.device.type == "cpu"
 

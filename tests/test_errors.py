@@ -64,12 +64,16 @@ def test_base_env_checks_its_command():
         env.step(td)
 
 
-def test_unstable_simulation_ends_only_its_episode():
+@pytest.mark.parametrize("theta_eq", [0.0, 0.1])
+def test_unstable_simulation_ends_only_its_episode(theta_eq):
+    # θ_eq = 0.1 rad blows up at DOF 0 on the first substep: MuJoCo's warning's
+    # `lastinfo` stays 0 there, so only its `number` shows the warning.
     env = LeggedEnv(load_group("task", "monoped"), control_hz=20, num_envs=2, seed=0)
     td = env.reset()
     command = torch.zeros(2, 8)
     command[:, 3:6] = 300.0
     command[0, 3:6] = 1e12  # far beyond any sane stiffness: explicit Euler blows up
+    command[0, :3] = theta_eq
     td["command"] = command
     nxt = env.step(td)["next"]
     assert nxt["unstable"][0].item() and nxt["terminated"][0].item()
