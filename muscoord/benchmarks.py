@@ -138,9 +138,9 @@ def format_env_table(rows) -> str:
 # ---------------------------------------------------------------------------- step
 # `step_breakdown` (`python -m runners.bench step`): where one control step of the
 # composed env goes, for the same standing monoped, 1 env: timers around the substeps
-# in C, the env's own `_step`, the inverse transforms (the controller, with TorchRL's
-# clone of the input) and the forward transforms (the observation), in the best of
-# `repeats` 20 s episodes. The rest is the call itself and the loop.
+# in C, the env's own `_step`, the inverse transforms (the controller) and the forward
+# transforms (the observation), in the best of `repeats` 20 s episodes. The rest is
+# the call itself, its shallow clone of the input and the loop.
 
 
 def step_breakdown(freq: int = 3, repeats: int = 15, seconds: float = 20.0) -> dict:
@@ -150,12 +150,10 @@ def step_breakdown(freq: int = 3, repeats: int = 15, seconds: float = 20.0) -> d
     base = env.base_env
     action, steps = _standing_action(env), int(round(seconds * freq))
     spent = {}
-    for label, owner, name in (
-        ("substeps (mujoco.batch, C)", base.batch, "rollout"),
-        ("env step, all", base, "_step"),
-        ("controller (inverse transforms)", env.transform, "inv"),
-        ("observation (transforms)", env.transform, "_step"),
-    ):
+    timers = [("substeps (mujoco.batch, C)", base.batch, "rollout"), ("env step, all", base, "_step")]
+    for t in env.transform.transforms:  # the chain ComposedEnv.step runs, one transform at a time
+        timers += [("controller (inverse transforms)", t, "_inv_call"), ("observation (transforms)", t, "_step")]
+    for label, owner, name in timers:
         setattr(owner, name, _timed(getattr(owner, name), spent, label))  # on this env only
     best = None
     for _ in range(repeats):
@@ -170,7 +168,7 @@ def step_breakdown(freq: int = 3, repeats: int = 15, seconds: float = 20.0) -> d
         "controller (inverse transforms)": us["controller (inverse transforms)"],
         "observation (transforms)": us["observation (transforms)"],
     }
-    parts["rest (step call, loop)"] = us["total"] - sum(parts.values())
+    parts["rest (step call, input clone, loop)"] = us["total"] - sum(parts.values())
     parts["total"] = us["total"]
     return parts
 

@@ -22,6 +22,8 @@ import math
 
 import numpy as np
 import torch
+import torch.nn.functional as F
+from tensordict import TensorDictBase
 from torchrl.data import Bounded
 from torchrl.envs.transforms import Transform
 
@@ -72,7 +74,7 @@ class ImpedanceController(Transform):
         else:
             self.stiffness = None
         weight, bias = self._affine()
-        self.register_buffer("weight", weight)
+        self.register_buffer("weight_t", weight.T.contiguous())  # [n_cmd, d_a], as F.linear takes it
         self.register_buffer("bias", bias)
 
     @functools.cached_property
@@ -111,11 +113,10 @@ class ImpedanceController(Transform):
 
     def _decode(self, action: torch.Tensor) -> torch.Tensor:
         # buffers read from _buffers: nn.Module.__getattr__ costs microseconds per step
-        w, b = self._buffers["weight"], self._buffers["bias"]
-        if w.device != action.device or w.dtype != action.dtype:
-            w, b = w.to(action), b.to(action)
-        a = action.clamp(-1.0, 1.0)
-        return torch.addmm(b, a.reshape(-1, w.shape[0]), w).reshape(*a.shape[:-1], w.shape[1])
+        w_t, b = self._buffers["weight_t"], self._buffers["bias"]
+        if w_t.device != action.device or w_t.dtype != action.dtype:
+            w_t, b = w_t.to(action), b.to(action)
+        return F.linear(action.clamp(-1.0, 1.0), w_t, b)  # clip(a) @ W + b, any leading dims
 
     def _inv_apply_transform(self, action: torch.Tensor) -> torch.Tensor:
         if action.ndim == 0 or action.shape[-1] != self.action_dim:
@@ -126,6 +127,16 @@ class ImpedanceController(Transform):
         if not math.isfinite(action.sum()):  # NaN and ±inf reach the sum
             raise ValueError(f"{self.name} action holds NaN or inf: {action.tolist()}")
         return self._decode(action)
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        # Transform._inv_call for our one key pair, without its generic loop (the hot path)
+        action = tensordict.get("action", None)
+        if action is None:
+            raise KeyError(f"{self.name} controller: 'action' not found in {tensordict}")
+        return tensordict.set("command", self._inv_apply_transform(action))
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return next_tensordict  # nothing forward: the controller only acts on the input
 
     def layout(self) -> str:
         nj, nb = self.n_joints, self.n_biarticular

@@ -37,6 +37,7 @@ envs go on.
 from __future__ import annotations
 
 import copy
+import math
 import os
 
 import mujoco
@@ -301,10 +302,10 @@ class LeggedEnv(EnvBase):
                 f"impedance command of shape {tuple(command.shape)}; expected {tuple(self._command_shape)} "
                 f"= [num_envs, {self.n_joints} θ_eq + {self.n_pairs} pair stiffnesses]"
             )
-        if command.requires_grad or command.device.type != "cpu":
+        if command.requires_grad or not command.is_cpu:
             command = command.detach().cpu()
         cmd = command.numpy().astype(np.float64)
-        if not np.isfinite(cmd.sum()):  # NaN and ±inf reach the sum
+        if not math.isfinite(cmd.sum()):  # NaN and ±inf reach the sum
             raise ValueError(f"impedance command holds NaN or inf: {cmd.tolist()}")
         if cmd[:, self.n_joints :].min() < 0:
             raise ValueError(f"pair stiffness must be >= 0 Nm/rad, got {cmd[:, self.n_joints:].tolist()}")
@@ -323,65 +324,74 @@ class LeggedEnv(EnvBase):
 
     def _rollout(self) -> np.ndarray:
         """Run N_step substeps of every env, recording sensors; unstable envs [B] (bool)."""
-        unstable = np.zeros(self.num_envs, dtype=bool)
         warnings = self._warnings
         before = warnings.sum(-1)
+        failed = None
         try:  # controls are held: ctrl stays as _set_impedance wrote it
             self.batch.rollout(self.n_step, control=None, record=self._record_items, out=self._record)
         except mjbatch.SimulationError as err:
-            unstable[err.ids] = True
-        # MuJoCo warns (and resets the env) on a NaN or diverging state; a non-finite
-        # physics state (qpos, qvel, ctrl, ...) it did not catch is unstable too.
-        unstable |= (warnings.sum(-1) > before) | ~np.isfinite(self.batch.state.sum(-1))
+            failed = err.ids
+        # MuJoCo warns (and stops stepping that env) on a NaN or diverging state; a
+        # non-finite state its checks have not seen yet (the last substep's) is unstable too.
+        unstable = warnings.sum(-1) > before
+        state = self.batch.state
+        if not math.isfinite(state.sum()):
+            unstable |= ~np.isfinite(state.sum(-1))
+        if failed is not None:
+            unstable[failed] = True
         return unstable
 
-    def _reward_terms(self, trace: np.ndarray, velocity: np.ndarray, healthy: np.ndarray) -> list:
-        """Each term of self.term_names, [B] arrays (SPEC §6), from the sensor trace [B, N, ns]."""
+    def _reward_terms(self, trace: np.ndarray, velocity: np.ndarray, healthy: np.ndarray, out: np.ndarray) -> None:
+        """Each term of self.term_names (SPEC §6) into its row of out [n_terms, B], from the
+        sensor trace [B, N, ns], the mean forward velocity [B] (m/s) and healthy [B] (bool)."""
         s, w, vd, n = self.body.sensors, self.weights, self.target_velocity, self.n_step
-        forward = np.where(velocity <= vd, velocity, 2 * vd - velocity)
-        torque_sq = np.square(trace[:, :, s["torque"]]).sum(1)  # [B, nj]: Σ_substeps τ²
+        out[0] = healthy
+        np.subtract(vd, np.abs(velocity - vd), out=out[1])  # v up to vd, then 2 vd - v
+        torque = trace[:, :, s["torque"]]
         if not self.is_biped:
-            ctrl = -w["ctrl_weight"] / n * torque_sq.sum(-1)
-            knee = -w["knee_weight"] / n * (trace[:, :, s["angle"].start + self.knee] > 0).sum(-1)
-            return [healthy, forward, ctrl, knee]
-        ctrl = [-w["ctrl_weight"] / n * torque_sq[:, idx].sum(-1) for idx in self.legs.values()]
+            np.multiply(np.square(torque).sum((1, 2)), -w["ctrl_weight"] / n, out=out[2])
+            knee_out = trace[:, :, s["angle"].start + self.knee] > 0
+            np.multiply(knee_out.sum(-1), -w["knee_weight"] / n, out=out[3])
+            return
+        torque_sq = np.square(torque).sum(1)  # [B, nj]: Σ_substeps τ²
+        for row, idx in enumerate(self.legs.values(), start=2):
+            np.multiply(torque_sq[:, idx].sum(-1), -w["ctrl_weight"] / n, out=out[row])
         order = self._foot_x_order()
         swapped = (order != 0) & (self._foot_order != 0) & (order != self._foot_order)
         self._foot_order[:] = np.where(order != 0, order, self._foot_order)
-        cross = w["cross_weight"] * self.control_hz * swapped
+        out[4] = w["cross_weight"] * self.control_hz * swapped
         airborne = ~(trace[:, :, s["ground"]] > 0).any(-1)  # [B, N]: both shanks off the ground
-        ground = -w["ground_weight"] / n * airborne.sum(-1)
-        return [healthy, forward, *ctrl, cross, ground]
+        np.multiply(airborne.sum(-1), -w["ground_weight"] / n, out=out[5])
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         self._set_impedance(self._check_command(tensordict.get("command")))
         qpos, qvel = self._qpos, self._qvel
         x_start = qpos[:, 0].copy()
         unstable = self._rollout()
-        trace = self._record["sensordata"]
-
-        velocity = (qpos[:, 0] - x_start) * self.control_hz  # m/s, mean over the period
-        z_pitch = qpos[:, 1:3]
-        healthy = ((self._healthy_low < z_pitch) & (z_pitch < self._healthy_high)).all(-1) & ~unstable
-        terms = self._reward_terms(trace, velocity, healthy)
-        self._steps[:] += 1  # in place: EnvBase is an nn.Module, whose setattr is slow
+        np.add(self._steps, 1, out=self._steps)  # in place: EnvBase is an nn.Module, whose setattr is slow
 
         # scalars [n_terms + 2, B, 1]: each term, then reward (their sum) and forward velocity
-        nt = len(terms)
+        nt = len(self.term_names)
         scalars = np.empty((nt + 2, self.num_envs, 1), dtype=np.float32)
-        for i, term in enumerate(terms):
-            scalars[i, :, 0] = term
+        velocity = (qpos[:, 0] - x_start) * self.control_hz  # m/s, mean over the period
         scalars[nt + 1, :, 0] = velocity
+        z_pitch = qpos[:, 1:3]
+        healthy = ((self._healthy_low < z_pitch) & (z_pitch < self._healthy_high)).all(-1)
         state = self.state_from_physics(qpos, qvel)
-        if unstable.any():
+        broken = unstable.any()
+        if broken:
+            healthy &= ~unstable
+        self._reward_terms(self._record["sensordata"], velocity, healthy, out=scalars[:nt, :, 0])
+        if broken:
             scalars[:, unstable] = 0.0
             state[unstable] = 0.0
-        scalars[nt] = scalars[:nt].sum(0)
-        terminated = ~healthy
-        truncated = (self._steps >= self.max_steps) & ~terminated
+        np.add.reduce(scalars[:nt], axis=0, out=scalars[nt])  # np.sum's Python wrapper costs more
+        # flags [4, B, 1]: unstable, done, terminated (not healthy), truncated (time limit)
         flags = np.empty((4, self.num_envs, 1), dtype=bool)
-        for i, flag in enumerate((unstable, terminated | truncated, terminated, truncated)):
-            flags[i, :, 0] = flag
+        flags[0, :, 0] = unstable
+        np.logical_not(healthy, out=flags[2, :, 0])
+        np.logical_and(self._steps >= self.max_steps, healthy, out=flags[3, :, 0])
+        np.logical_or(flags[2], flags[3], out=flags[1])
 
         tensor = torch.from_numpy if self._on_cpu else self._tensor_of
         out = {
@@ -397,6 +407,7 @@ class LeggedEnv(EnvBase):
             "truncated": tensor(flags[3]),
         }
         if self.record_substeps:
+            trace = self._record["sensordata"]
             substeps = {
                 "joint_angle": self._tensor(trace[:, :, self.body.sensors["angle"]]),
                 "joint_velocity": self._tensor(trace[:, :, self.body.sensors["velocity"]]),

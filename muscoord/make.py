@@ -30,7 +30,8 @@ class ComposedEnv(TransformedEnv):
     completing missing done keys twice), which at 20 Hz is a third of the physics.
     `LeggedEnv` always emits `done`, `terminated`, `truncated` and `reward` with their
     spec shapes, so for an input without `_step` (partial steps) or `next` (presets),
-    and without type checks, the step is: inverse transforms, base step, transforms.
+    and without type checks, the step is: inverse transforms (on a shallow clone of the
+    input, as `Transform.inv` makes), base step, transforms.
     Anything else goes through TorchRL's own `step`. A test holds both to the same
     outputs.
     """
@@ -44,8 +45,15 @@ class ComposedEnv(TransformedEnv):
             or tensordict.batch_size != base.batch_size
         ):
             return super().step(tensordict)
-        data_in = self.transform.inv(tensordict)
-        next_data = self.transform._step(data_in, base._step(data_in))
+        # Compose._inv_call and Compose._step, with one iteration of the chain (indexing
+        # an nn.ModuleList costs microseconds), on Transform.inv's shallow clone
+        transforms = list(self.transform.transforms)
+        data_in = tensordict.clone(recurse=False)
+        for t in reversed(transforms):
+            data_in = t._inv_call(data_in)
+        next_data = base._step(data_in)
+        for t in transforms:
+            next_data = t._step(data_in, next_data)
         tensordict.set("next", next_data)
         return tensordict
 

@@ -25,5 +25,5 @@ def test_step_breakdown_parts_add_up():
     assert list(parts)[0] == "substeps (mujoco.batch, C)" and list(parts)[-1] == "total"
     pieces = [v for k, v in parts.items() if k != "total"]
     assert sum(pieces) == pytest.approx(parts["total"])
-    assert all(v > 0 for k, v in parts.items() if k != "rest (step call, loop)")
+    assert all(v > 0 for k, v in parts.items() if not k.startswith("rest"))
     assert "| total |" in format_step_table(parts, freq=20)
