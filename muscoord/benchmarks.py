@@ -137,16 +137,16 @@ def format_env_table(rows) -> str:
 
 # ---------------------------------------------------------------------------- step
 # `step_breakdown` (`python -m runners.bench step`): where one control step of the
-# composed env goes, for the same standing monoped, 1 env: timers around the substeps
+# composed env goes, for the same standing monoped (1 env by default): timers around the substeps
 # in C, the env's own `_step`, the inverse transforms (the controller) and the forward
 # transforms (the observation), in the best of `repeats` 20 s episodes. The rest is
 # the call itself, its shallow clone of the input and the loop.
 
 
-def step_breakdown(freq: int = 3, repeats: int = 15, seconds: float = 20.0) -> dict:
-    """{part: microseconds per control step}: substeps, the env step without them,
-    controller, observation, rest, total (the parts add up to the total)."""
-    env = make_env("monoped", "mc", "nominal", freq=freq, num_envs=1, seed=0)
+def step_breakdown(freq: int = 3, repeats: int = 15, seconds: float = 20.0, num_envs: int = 1) -> dict:
+    """{part: microseconds per control step of all `num_envs` envs}: substeps, the env
+    step without them, controller, observation, rest, total (the parts add up to the total)."""
+    env = make_env("monoped", "mc", "nominal", freq=freq, num_envs=num_envs, seed=0)
     base = env.base_env
     action, steps = _standing_action(env), int(round(seconds * freq))
     spent = {}
@@ -184,10 +184,11 @@ def _timed(fn, spent: dict, label: str):
     return timed
 
 
-def format_step_table(parts: dict, freq: int = 3) -> str:
+def format_step_table(parts: dict, freq: int = 3, num_envs: int = 1) -> str:
     total = parts["total"]
+    envs = "1 env" if num_envs == 1 else f"{num_envs} envs"
     lines = [
-        f"One control step of the composed env at {freq} Hz (monoped MC nominal, 1 env), best 20 s episode",
+        f"One control step of the composed env at {freq} Hz (monoped MC nominal, {envs}), best 20 s episode",
         "",
         "| part | µs per step | share |",
         "|---|---:|---:|",

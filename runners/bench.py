@@ -35,6 +35,7 @@ def main(argv=None) -> None:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("what", choices=["env", "step", "train"], help="which benchmark to run")
     parser.add_argument("--freq", type=int, default=3, help="step: the control frequency, Hz (default 3)")
+    parser.add_argument("--num-envs", type=int, default=1, help="step: envs in the batch (default 1)")
     parser.add_argument("--repeats", type=int, default=None,
                         help=f"best of this many interleaved runs (default: env {ENV_REPEATS}, train {TRAIN_REPEATS})")
     args = parser.parse_args(argv)
@@ -43,8 +44,8 @@ def main(argv=None) -> None:
     if args.what == "env":
         print(format_env_table(env_benchmark(repeats=args.repeats or ENV_REPEATS)))
     elif args.what == "step":
-        parts = step_breakdown(freq=args.freq, repeats=args.repeats or ENV_REPEATS)
-        print(format_step_table(parts, freq=args.freq))
+        parts = step_breakdown(freq=args.freq, repeats=args.repeats or ENV_REPEATS, num_envs=args.num_envs)
+        print(format_step_table(parts, freq=args.freq, num_envs=args.num_envs))
     elif args.what == "train":
         print(format_train_table(train_benchmark(repeats=args.repeats or TRAIN_REPEATS)))
 
