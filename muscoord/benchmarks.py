@@ -78,14 +78,15 @@ def _time_bare(env, control_steps: int) -> float:
 
 def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 15, seconds: float = 20.0):
     """Rows of {freq, num_envs, threads, bare_sps, env_sps, ratio, paired_ratio, speedup,
-    physics_speedup}.
+    physics_speedup, physics_ratio}.
 
     Per frequency, each round times the bare loop, then the env at every `num_envs`, then
     the env's rollouts alone, so that all of them see the same machine load. *_sps are the
     best round's substeps per second (all envs' substeps counted); `ratio` is best env /
     best bare, `paired_ratio` the median over rounds of env / bare within a round (robust
-    to the machine's drift between rounds), `speedup` env / the first `num_envs` env and
-    `physics_speedup` the same for the rollouts alone.
+    to the machine's drift between rounds), `speedup` env / the first `num_envs` env,
+    `physics_speedup` the same for the rollouts alone and `physics_ratio` the rollouts
+    alone / bare (the same C code: how far this machine's noise moves a ratio of equals).
     """
     rows = []
     for hz in freqs:
@@ -115,6 +116,7 @@ def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 15, seconds: fl
                     "paired_ratio": float(paired[i]),
                     "speedup": float(env_sps[i] / env_sps[0]),
                     "physics_speedup": float(physics_sps[i] / physics_sps[0]),
+                    "physics_ratio": float(physics_sps[i] * bare.min() / substeps),
                 }
             )
     return rows
@@ -123,14 +125,14 @@ def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 15, seconds: fl
 def format_env_table(rows) -> str:
     lines = [
         "| ν_c (Hz) | num_envs | threads | bare mj_step (substeps/s) | our env (substeps/s) | env / bare "
-        "| env / bare, median of rounds | vs 1 env | its substeps alone, vs 1 env |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| env / bare, median of rounds | vs 1 env | its substeps alone / bare | its substeps alone, vs 1 env |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['freq']} | {r['num_envs']} | {r['threads']} | {r['bare_sps']:,.0f} | "
             f"{r['env_sps']:,.0f} | {r['ratio']:.2f} | {r['paired_ratio']:.2f} | {r['speedup']:.2f}x | "
-            f"{r['physics_speedup']:.2f}x |"
+            f"{r['physics_ratio']:.2f} | {r['physics_speedup']:.2f}x |"
         )
     return "\n".join(lines)
 

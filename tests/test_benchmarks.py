@@ -18,6 +18,8 @@ def test_env_benchmark_rows():
     table = format_env_table(rows)
     assert table.count("\n") == 3 and "| 20 | 2 |" in table
     assert rows[0]["physics_speedup"] == 1.0 and rows[1]["physics_speedup"] > 0
+    # the rollouts alone against bare, consistent with their speedup column
+    assert rows[1]["physics_ratio"] == pytest.approx(rows[0]["physics_ratio"] * rows[1]["physics_speedup"])
 
 
 def test_step_breakdown_parts_add_up():
