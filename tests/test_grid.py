@@ -73,3 +73,37 @@ def test_mass_sensitivity_runs_are_3hz_nominal_and_apart():
     assert len(set(folders)) == 3
     assert all("3hz" in f.parts and "nominal" in f.parts for f in folders)
     assert {f.parts[-2] for f in folders} == {"density1000", "density2000", "density4500"}
+
+
+def _composed_folder(experiment, job):
+    """The folder of one job from its own full Hydra composition (the reference)."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf, open_dict
+
+    from muscoord.config import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=[f"experiment={experiment}", *job], return_hydra_config=True)
+    sweep = OmegaConf.to_container(cfg.hydra.sweep, resolve=False)
+    with open_dict(cfg):
+        del cfg["hydra"]
+        cfg["_sweep"] = sweep
+    return Path(str(cfg._sweep.dir)) / str(cfg._sweep.subdir)
+
+
+def test_job_folders_equal_one_composition_per_job():
+    # job_folders composes once per set of group choices and applies values on top; a
+    # value set by one job (task.density, controller.stiffness) must not leak into the next
+    jobs = [
+        *grid_jobs("mass_sensitivity_smoke")[:4],
+        ["controller=mc", "seed=1"],
+        ["controller=fi300", "controller.stiffness=450", "seed=2"],
+        ["controller=fi300", "seed=2"],
+        ["controller=mc", "task.density=2000", "freq=10", "obs=partial"],
+        ["controller=mc", "freq=10", "obs=partial"],
+        ["controller=mc", "hydra.sweep.dir=elsewhere", "seed=3"],
+        ["+task.extra=1", "controller=mo"],
+    ]
+    expected = [_composed_folder("mass_sensitivity_smoke", job) for job in jobs]
+    assert job_folders("mass_sensitivity_smoke", jobs) == expected
+    assert len(set(expected)) == len(expected)  # every job its own folder: each override counts
