@@ -25,13 +25,15 @@ def evaluate(policy, env, episodes: int, deterministic: bool = True) -> dict:
     """Run `episodes` episodes on `env` (batched, fresh terrain at every reset).
 
     Returns success_rate (fraction), normalized_return_mean/std, return_mean/std,
-    forward_speed_mean (m/s over the steps alive), episode lengths, and per-episode
+    forward_speed_mean (m/s over the steps alive), episode lengths, unstable_episodes
+    (ended by an unstable simulation, which also counts as a fall), and per-episode
     lists `returns`, `successes`.
     """
     base = env.base_env
     n_env, max_steps = base.num_envs, base.max_steps
     bound = upper_bound(base.control_hz, float(base.task.episode_seconds))
     returns, successes, speeds, lengths = [], [], [], []
+    unstable = 0  # episodes ended by an unstable simulation (counted as falls)
     term_sums = {t: [] for t in base.term_names}
     mode = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
     with torch.no_grad(), set_exploration_type(mode):
@@ -43,6 +45,7 @@ def evaluate(policy, env, episodes: int, deterministic: bool = True) -> dict:
             steps = torch.zeros(n_env, dtype=torch.long)
             alive = torch.ones(n_env, dtype=torch.bool)
             fell = torch.zeros(n_env, dtype=torch.bool)
+            blew_up = torch.zeros(n_env, dtype=torch.bool)
             for _ in range(max_steps):
                 td = policy(td)
                 nxt = env.step(td)["next"]
@@ -53,6 +56,7 @@ def evaluate(policy, env, episodes: int, deterministic: bool = True) -> dict:
                     terms[t] += live * nxt["reward_terms", t].squeeze(-1).cpu().double()
                 steps += alive.long()
                 fell |= alive & nxt["terminated"].squeeze(-1).cpu()
+                blew_up |= alive & nxt["unstable"].squeeze(-1).cpu()
                 alive &= ~nxt["done"].squeeze(-1).cpu()
                 if not alive.any():
                     break
@@ -60,6 +64,7 @@ def evaluate(policy, env, episodes: int, deterministic: bool = True) -> dict:
             take = min(n_env, episodes - len(returns))
             returns += ret[:take].tolist()
             successes += (~fell[:take]).tolist()
+            unstable += int(blew_up[:take].sum())
             speeds += (speed[:take] / steps[:take].clamp(min=1)).tolist()
             lengths += steps[:take].tolist()
             for t in terms:
@@ -74,6 +79,7 @@ def evaluate(policy, env, episodes: int, deterministic: bool = True) -> dict:
         "return_std": float(np.std(r)),
         "forward_speed_mean": float(np.mean(speeds)),
         "episode_length_mean": float(np.mean(lengths)),
+        "unstable_episodes": unstable,
         "upper_bound": bound,
         "returns": returns,
         "successes": successes,

@@ -260,7 +260,8 @@ def make_logger(cfg: DictConfig, run_dir: Path):
 # ---------------------------------------------------------------------------- the run
 def metric_columns(term_names) -> list[str]:
     return (
-        ["frames", "wall_time_s", "fps", "episodes", "train_return", "train_normalized_return"]
+        ["frames", "wall_time_s", "fps", "episodes", "unstable_episodes", "train_return",
+         "train_normalized_return"]
         + [f"train_{t}" for t in term_names]
         + ["eval_return", "eval_normalized_return", "eval_return_std", "eval_success_rate",
            "eval_forward_speed"]
@@ -411,8 +412,12 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict:
         done = batch["next", "done"].squeeze(-1)
         if done.any():
             returns = batch["next", "episode_reward"][done].squeeze(-1)
-            row.update(episodes=int(done.sum()), train_return=float(returns.mean()),
+            unstable = int(batch["next", "unstable"].squeeze(-1)[done].sum())  # ended by a blow-up
+            row.update(episodes=int(done.sum()), unstable_episodes=unstable, train_return=float(returns.mean()),
                        train_normalized_return=float(returns.mean()) / bound)
+            if unstable:
+                log.warning("%d training episode(s) ended with an unstable simulation by frame %d "
+                            "(terminated, counted in metrics.csv unstable_episodes)", unstable, frames)
             for t in terms:
                 row[f"train_{t}"] = float(batch["next", "episode_terms", t][done].mean())
         if frames >= next_eval:

@@ -191,8 +191,12 @@ def test_small_runs_leave_their_files(tmp_path, overrides):
         assert (run / name).exists(), name
     results = json.loads((run / "results.json").read_text())
     for key in ("success_rate", "normalized_return_mean", "normalized_return_std", "episodes",
-                "task", "controller", "obs", "freq", "seed", "total_frames"):
+                "unstable_episodes", "task", "controller", "obs", "freq", "seed", "total_frames"):
         assert key in results
+    with (run / "metrics.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    ended = [r for r in rows if r["episodes"]]
+    assert ended and all(0 <= int(r["unstable_episodes"]) <= int(r["episodes"]) for r in ended)
     ev = subprocess.run([sys.executable, "-m", "runners.evaluate", f"run={run}", "episodes=3",
                          f"out={tmp_path / 'ev.json'}"], cwd=ROOT, capture_output=True, text=True)
     assert ev.returncode == 0, ev.stderr
@@ -210,3 +214,26 @@ def test_wandb_logger_runs_offline(tmp_path):
     training.run_training(cfg, tmp_path / "run")
     runs = list((tmp_path / "run" / "wandb").glob("offline-run-*/*.wandb"))
     assert len(runs) == 1 and "monoped-nominal-20hz-mc-s0" in runs[0].name
+
+
+def test_evaluation_counts_unstable_episodes(monkeypatch):
+    # env 0's simulation reports a blow-up at its third control step: that episode ends,
+    # counts as a fall and as unstable; env 1's does not
+    from muscoord.benchmarks import _standing_action
+    from muscoord.evaluation import evaluate
+
+    env = make_env("monoped", "mc", "nominal", freq=20, num_envs=2, seed=0, terrain="flat")
+    base, rollout, calls = env.base_env, env.base_env._rollout, []
+
+    def flaky_rollout():
+        unstable = rollout()
+        calls.append(1)
+        if len(calls) == 3:
+            unstable[0] = True
+        return unstable
+
+    monkeypatch.setattr(base, "_rollout", flaky_rollout)
+    stand = _standing_action(env)  # on flat ground the standing monoped lasts the episode
+    result = evaluate(lambda td: td.set("action", stand), env, episodes=2)
+    assert result["unstable_episodes"] == 1
+    assert result["successes"] == [False, True]
