@@ -209,3 +209,16 @@ def test_error_line_of_either_log_format(tmp_path, line):
     log = tmp_path / "train.log"
     log.write_text("2024-05-01 10:00:00,000 INFO resuming\n" + line + "\n")
     assert read_error(log) == "non-finite loss_actor at frame 50; stopped."
+
+
+def test_unstable_final_episodes_are_warned_about(tmp_path):
+    from muscoord.report.collect import find_runs
+    from muscoord.report.grid import warning_lines
+
+    write_run(tmp_path, "monoped", "nominal", 5, "mc", 0, np.ones(10), np.ones(10, bool))
+    folder = write_run(tmp_path, "monoped", "nominal", 5, "mc", 1, np.ones(10), np.ones(10, bool))
+    assert warning_lines(find_runs(tmp_path)) == []
+    results = json.loads((folder / "results.json").read_text())
+    (folder / "results.json").write_text(json.dumps({**results, "unstable_episodes": 2}))
+    lines = warning_lines(find_runs(tmp_path))
+    assert len(lines) == 1 and "unstable" in lines[0] and "(2 of 10)" in lines[0] and "seed1" in lines[0]

@@ -145,6 +145,11 @@ def warning_lines(runs: list[Run]) -> list[str]:
         body = "" if r.body is None else f", density x mass_scale {r.body:g},"
         out.append(f"{len(group)} run folders for {r.task} {r.freq} Hz {r.obs} {label(r.controller)} seed {r.seed}"
                    f"{body} (all pooled): " + ", ".join(f"`{g.path}`" for g in group))
+    blown = [r for r in runs if r.finished and r.results.get("unstable_episodes", 0)]
+    if blown:
+        out.append(f"{len(blown)} run(s) had final-evaluation episodes ended by an unstable simulation "
+                   "(counted as falls): " + ", ".join(f"`{r.path}` ({r.results['unstable_episodes']} of "
+                                                      f"{r.results['episodes']})" for r in blown))
     if len(budgets(runs)) > 1:
         out.append(f"runs have different training budgets (total_frames {', '.join(map(str, budgets(runs)))}); "
                    "the tables pool them: see runs.csv")
