@@ -23,6 +23,7 @@ from muscoord.benchmarks import (
     step_breakdown,
     train_benchmark,
 )
+from muscoord.config import ConfigError
 
 # An env run is a 20 s episode (under a second): many of them, so that the best of each
 # contender comes from a quiet moment of a machine whose speed drifts.
@@ -41,13 +42,16 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
           f"python {platform.python_version()}")
-    if args.what == "env":
-        print(format_env_table(env_benchmark(repeats=args.repeats or ENV_REPEATS)))
-    elif args.what == "step":
-        parts = step_breakdown(freq=args.freq, repeats=args.repeats or ENV_REPEATS, num_envs=args.num_envs)
-        print(format_step_table(parts, freq=args.freq, num_envs=args.num_envs))
-    elif args.what == "train":
-        print(format_train_table(train_benchmark(repeats=args.repeats or TRAIN_REPEATS)))
+    try:
+        if args.what == "env":
+            print(format_env_table(env_benchmark(repeats=args.repeats or ENV_REPEATS)))
+        elif args.what == "step":
+            parts = step_breakdown(freq=args.freq, repeats=args.repeats or ENV_REPEATS, num_envs=args.num_envs)
+            print(format_step_table(parts, freq=args.freq, num_envs=args.num_envs))
+        elif args.what == "train":
+            print(format_train_table(train_benchmark(repeats=args.repeats or TRAIN_REPEATS)))
+    except ConfigError as err:  # a bad --freq or --num-envs: say so, no trace
+        parser.error(str(err))
 
 
 if __name__ == "__main__":

@@ -29,3 +29,13 @@ def test_step_breakdown_parts_add_up():
     assert sum(pieces) == pytest.approx(parts["total"])
     assert all(v > 0 for k, v in parts.items() if not k.startswith("rest"))
     assert "| total |" in format_step_table(parts, freq=20)
+
+
+@pytest.mark.parametrize("argv,words", [(["step", "--freq", "7"], "does not divide"),
+                                        (["step", "--num-envs", "0"], "num_envs must be")])
+def test_bench_bad_input_is_an_error_not_a_trace(argv, words, capsys):
+    from runners.bench import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2 and words in capsys.readouterr().err
