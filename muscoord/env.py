@@ -407,15 +407,15 @@ class LeggedEnv(EnvBase):
             "truncated": tensor(flags[3]),
         }
         if self.record_substeps:
-            trace = self._record["sensordata"]
+            trace, s = self._record["sensordata"], self.body.sensors
             substeps = {
-                "joint_angle": self._tensor(trace[:, :, self.body.sensors["angle"]]),
-                "joint_velocity": self._tensor(trace[:, :, self.body.sensors["velocity"]]),
-                "joint_torque": self._tensor(trace[:, :, self.body.sensors["torque"]]),
+                "joint_angle": self._tensor(trace[:, :, s["angle"]]),
+                "joint_velocity": self._tensor(trace[:, :, s["velocity"]]),
+                "joint_torque": self._tensor(trace[:, :, s["torque"]]),
                 "qpos": self._tensor(self._record["qpos"]),
             }
             if self.is_biped:
-                substeps["ground_contact"] = self._tensor(trace[:, :, self.body.sensors["ground"]] > 0, torch.bool)
+                substeps["ground_contact"] = self._tensor(trace[:, :, s["ground"]] > 0, torch.bool)
             out["substeps"] = self._unsafe_td(substeps)
         return self._unsafe_td(out)
 

@@ -42,8 +42,9 @@ def job_folders(experiment: str, jobs) -> list[Path]:
     Composing costs ~0.2 s, so the config is composed once per distinct set of config
     group choices (controller=mc, obs=nominal, ...) and each job's plain value overrides
     (freq=20, seed=3, task.density=1000) are applied on top, as Hydra applies them after
-    the defaults list, and taken back after the job's folder is read. A job with any other kind of override (+key, ~key,
-    key@package) or a value for a hydra field is composed on its own.
+    the defaults list, and taken back after the job's folder is read. A job with any
+    other kind of override (+key, ~key, key@package) or a value for a hydra field is
+    composed on its own.
     """
     parser = OverridesParser.create()
     by_groups: dict[tuple[str, ...], tuple[DictConfig, dict]] = {}
