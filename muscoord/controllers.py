@@ -124,9 +124,22 @@ class ImpedanceController(Transform):
                 f"{self.name} action of shape {tuple(action.shape)}; expected last dimension "
                 f"d_a = {self.action_dim} (layout: {self.layout()})"
             )
-        if not math.isfinite(action.sum()):  # NaN and ±inf reach the sum
+        if action.is_cpu and action.dtype == torch.float32 and not action.requires_grad:
+            # the hot path, in numpy: torch's dispatch per op costs more than the maths
+            a = action.numpy()
+            if not math.isfinite(np.add.reduce(a, None)):  # NaN and ±inf reach the sum
+                raise ValueError(f"{self.name} action holds NaN or inf: {action.tolist()}")
+            w_t, b = self._numpy_affine
+            clipped = np.minimum(np.maximum(a, -1.0), 1.0)  # ufuncs: np.clip wraps them in Python
+            return torch.from_numpy(np.add(np.matmul(clipped, w_t), b))
+        if not math.isfinite(action.sum()):
             raise ValueError(f"{self.name} action holds NaN or inf: {action.tolist()}")
         return self._decode(action)
+
+    @functools.cached_property
+    def _numpy_affine(self) -> tuple[np.ndarray, np.ndarray]:
+        """(W [d_a, n_cmd], b [n_cmd]) as float32 numpy arrays: command = clip(a) @ W + b."""
+        return self._buffers["weight_t"].T.numpy().copy(), self._buffers["bias"].numpy().copy()
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         # Transform._inv_call for our one key pair, without its generic loop (the hot path)

@@ -18,6 +18,7 @@ State layout (n joints): [z, φ_b, θ_1..n, ẋ, ż, φ̇_b, θ̇_1..n].
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Unbounded
@@ -61,13 +62,21 @@ class ObservationView(Transform):
         keys = list(dict.fromkeys(key for key, _ in parts))
         super().__init__(in_keys=keys, out_keys=[out_key])
         self.parts = [(key, None if idx is None else list(idx)) for key, idx in parts]
+        self._whole = self.parts[0][0] if len(self.parts) == 1 and self.parts[0][1] is None else None
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        pieces = []
-        for key, idx in self.parts:
-            value = next_tensordict.get(key)
-            pieces.append(value if idx is None else value[..., idx])
-        next_tensordict.set(self.out_keys[0], torch.cat(pieces, dim=-1))
+        if self._whole is not None:  # the view is one whole tensor: the same tensor, as RenameTransform(create_copy=True)
+            next_tensordict.set(self.out_keys[0], next_tensordict.get(self._whole))
+            return next_tensordict
+        values = [next_tensordict.get(key) for key, _ in self.parts]
+        if all(v.is_cpu and not v.requires_grad for v in values):
+            # the hot path, in numpy: torch's dispatch per op costs more than the copy
+            pieces = [v.numpy() if idx is None else v.numpy()[..., idx] for v, (_, idx) in zip(values, self.parts)]
+            observation = torch.from_numpy(np.concatenate(pieces, axis=-1))
+        else:
+            pieces = [v if idx is None else v[..., idx] for v, (_, idx) in zip(values, self.parts)]
+            observation = torch.cat(pieces, dim=-1)
+        next_tensordict.set(self.out_keys[0], observation)
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:

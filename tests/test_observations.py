@@ -87,3 +87,20 @@ def test_partial_reset_keeps_the_other_envs_memory():
     assert torch.equal(out["last_action"][0], torch.zeros(6))
     assert torch.equal(out["prev_state"][0], out["state"][0])
     assert not torch.equal(out["state"][0], root["state"][0])
+
+
+def test_view_is_the_same_on_the_numpy_and_the_torch_path():
+    """CPU tensors go through numpy; others (here: requiring grad) through torch.cat."""
+    from tensordict import TensorDict
+
+    from muscoord.observations import ObservationView
+
+    torch.manual_seed(0)
+    td = TensorDict({"state": torch.randn(3, 11), "last_action": torch.randn(3, 8)}, [3])
+    view = ObservationView([("state", [0, 1]), ("last_action", [0, 1, 2]), ("state", [5, 6])])
+    fast = view._call(td.clone())["observation"]
+    graph = view._call(td.apply(lambda t: t.clone().requires_grad_()))["observation"]
+    expected = torch.cat([td["state"][:, :2], td["last_action"][:, :3], td["state"][:, 5:7]], -1)
+    assert torch.equal(fast, expected) and torch.equal(graph.detach(), expected) and graph.requires_grad
+    whole = ObservationView([("state", None)])._call(td.clone())
+    assert whole["observation"] is whole["state"]  # nominal: the state itself, no copy
