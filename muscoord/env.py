@@ -56,6 +56,11 @@ SUBSTEP_KEYS = ("joint_angle", "joint_velocity", "joint_torque")
 MONOPED_TERMS = ("healthy", "forward", "ctrl", "knee")
 BIPED_TERMS = ("healthy", "forward", "ctrl_left", "ctrl_right", "cross", "ground")
 
+# Reductions as the ufunc methods that ndarray.sum/min/any/all call through a Python
+# wrapper each: the step calls them directly (axis first; None for the whole array).
+_sum, _min = np.add.reduce, np.minimum.reduce
+_any, _all = np.logical_or.reduce, np.logical_and.reduce
+
 
 def divisors(n: int) -> list[int]:
     return [d for d in range(1, n + 1) if n % d == 0]
@@ -305,9 +310,9 @@ class LeggedEnv(EnvBase):
         if command.requires_grad or not command.is_cpu:
             command = command.detach().cpu()
         cmd = command.numpy().astype(np.float64)
-        if not math.isfinite(cmd.sum()):  # NaN and ±inf reach the sum
+        if not math.isfinite(_sum(cmd, None)):  # NaN and ±inf reach the sum
             raise ValueError(f"impedance command holds NaN or inf: {cmd.tolist()}")
-        if cmd[:, self.n_joints :].min() < 0:
+        if _min(cmd[:, self.n_joints :], None) < 0:
             raise ValueError(f"pair stiffness must be >= 0 Nm/rad, got {cmd[:, self.n_joints:].tolist()}")
         return cmd
 
@@ -325,7 +330,7 @@ class LeggedEnv(EnvBase):
     def _rollout(self) -> np.ndarray:
         """Run N_step substeps of every env, recording sensors; unstable envs [B] (bool)."""
         warnings = self._warnings
-        before = warnings.sum(-1)
+        before = _sum(warnings, -1)
         failed = None
         try:  # controls are held: ctrl stays as _set_impedance wrote it
             self.batch.rollout(self.n_step, control=None, record=self._record_items, out=self._record)
@@ -333,9 +338,9 @@ class LeggedEnv(EnvBase):
             failed = err.ids
         # MuJoCo warns (and stops stepping that env) on a NaN or diverging state; a
         # non-finite state its checks have not seen yet (the last substep's) is unstable too.
-        unstable = warnings.sum(-1) > before
+        unstable = _sum(warnings, -1) > before
         state = self.batch.state
-        if not math.isfinite(state.sum()):
+        if not math.isfinite(_sum(state, None)):
             unstable |= ~np.isfinite(state.sum(-1))
         if failed is not None:
             unstable[failed] = True
@@ -349,19 +354,19 @@ class LeggedEnv(EnvBase):
         np.subtract(vd, np.abs(velocity - vd), out=out[1])  # v up to vd, then 2 vd - v
         torque = trace[:, :, s["torque"]]
         if not self.is_biped:
-            np.multiply(np.square(torque).sum((1, 2)), -w["ctrl_weight"] / n, out=out[2])
+            np.multiply(_sum(np.square(torque), (1, 2)), -w["ctrl_weight"] / n, out=out[2])
             knee_out = trace[:, :, s["angle"].start + self.knee] > 0
-            np.multiply(knee_out.sum(-1), -w["knee_weight"] / n, out=out[3])
+            np.multiply(_sum(knee_out, -1), -w["knee_weight"] / n, out=out[3])
             return
-        torque_sq = np.square(torque).sum(1)  # [B, nj]: Σ_substeps τ²
+        torque_sq = _sum(np.square(torque), 1)  # [B, nj]: Σ_substeps τ²
         for row, idx in enumerate(self.legs.values(), start=2):
-            np.multiply(torque_sq[:, idx].sum(-1), -w["ctrl_weight"] / n, out=out[row])
+            np.multiply(_sum(torque_sq[:, idx], -1), -w["ctrl_weight"] / n, out=out[row])
         order = self._foot_x_order()
         swapped = (order != 0) & (self._foot_order != 0) & (order != self._foot_order)
         self._foot_order[:] = np.where(order != 0, order, self._foot_order)
         out[4] = w["cross_weight"] * self.control_hz * swapped
-        airborne = ~(trace[:, :, s["ground"]] > 0).any(-1)  # [B, N]: both shanks off the ground
-        np.multiply(airborne.sum(-1), -w["ground_weight"] / n, out=out[5])
+        airborne = ~_any(trace[:, :, s["ground"]] > 0, -1)  # [B, N]: both shanks off the ground
+        np.multiply(_sum(airborne, -1), -w["ground_weight"] / n, out=out[5])
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         self._set_impedance(self._check_command(tensordict.get("command")))
@@ -376,9 +381,9 @@ class LeggedEnv(EnvBase):
         velocity = (qpos[:, 0] - x_start) * self.control_hz  # m/s, mean over the period
         scalars[nt + 1, :, 0] = velocity
         z_pitch = qpos[:, 1:3]
-        healthy = ((self._healthy_low < z_pitch) & (z_pitch < self._healthy_high)).all(-1)
+        healthy = _all((self._healthy_low < z_pitch) & (z_pitch < self._healthy_high), -1)
         state = self.state_from_physics(qpos, qvel)
-        broken = unstable.any()
+        broken = _any(unstable, None)
         if broken:
             healthy &= ~unstable
         self._reward_terms(self._record["sensordata"], velocity, healthy, out=scalars[:nt, :, 0])
