@@ -1,13 +1,17 @@
 """Speed measurements, side by side in one process on one model (`python -m runners.bench`).
 
 `env_benchmark` times a whole 20 s episode of a standing monoped (MC, uneven ground,
-θ_eq = 0, every k = 1000 Nm/rad: the same physics for both contenders) as
-(a) a bare C loop, `mujoco.mj_step(model, data, nstep)` on one MjData, and
-(b) our composed TorchRL env, `env.step` per control period,
-and reports simulated substeps per second of each (all envs counted for (b)), best of
-`repeats` interleaved rounds, each run from episode 0 of seed 0 (same terrain, same start).
-It also times (c) the env's `mujoco.batch` rollouts alone, so that the speedup of many envs
-can be read against what the physics itself gains from the thread pool.
+θ_eq = 0, every k = 1000 Nm/rad: the same physics for every contender) as
+(a) a bare C loop, `mujoco.mj_step(model, data, nstep=N_step)` on one MjData, and
+(b) our composed TorchRL env, `env.step` per control period, at one `num_envs`, and
+(c) another env's `mujoco.batch` rollouts alone, so that the speedup of many envs can
+be read against what the physics itself gains from the thread pool.
+The three take turns every control period (a: one period, b: one step, c: one
+rollout), so that a drift of the machine's speed, which on a shared VM lasts seconds to
+minutes, slows all of them alike; ratios are taken within a round, then the median over
+rounds. Each `num_envs` is timed in its own rounds, as an env of 8 between the steps of
+an env of 1 slows the 1 (it leaves the caches to the 8). Each round runs from episode 0
+of seed 0 (same terrain, same start).
 """
 
 from __future__ import annotations
@@ -44,24 +48,10 @@ def _time_env(env, action, control_steps: int) -> float:
     return time.perf_counter() - start
 
 
-def _time_physics(env, control_steps: int) -> float:
-    """The env's substeps alone: `LeggedEnv._rollout` of all its envs, no rest of the step."""
+def _bare_loop(env):
+    """A copy of env 0's model with the standing gains and an MjData at env 0's initial
+    state (call after env.reset()): what the bare loop steps with mj_step in C."""
     base = env.base_env
-    env.set_seed(0)
-    env.reset()
-    command = np.concatenate([np.zeros(base.n_joints), np.full(base.n_pairs, STAND_STIFFNESS)])
-    base._set_impedance(np.tile(command, (base.num_envs, 1)))
-    start = time.perf_counter()
-    for _ in range(control_steps):
-        base._rollout()
-    return time.perf_counter() - start
-
-
-def _time_bare(env, control_steps: int) -> float:
-    """mj_step in C on a copy of env 0's model, from env 0's initial state, same gains."""
-    base = env.base_env
-    env.set_seed(0)
-    env.reset()
     model = copy.copy(base.models[0])
     k = np.full(base.n_pairs, STAND_STIFFNESS)
     model.actuator_gainprm[:, 0] = k
@@ -71,68 +61,98 @@ def _time_bare(env, control_steps: int) -> float:
     data.qpos[:] = base._qpos[0]
     data.qvel[:] = base._qvel[0]
     data.ctrl[:] = 0.0  # A θ_eq with θ_eq = 0
-    start = time.perf_counter()
-    mujoco.mj_step(model, data, nstep=control_steps * base.n_step)
-    return time.perf_counter() - start
+    return model, data
+
+
+def _interleaved_round(env, action, physics, control_steps: int) -> np.ndarray:
+    """Seconds spent by each contender over `control_steps`, [bare, env, physics].
+
+    The contenders take turns every control period, so that all of them see the same
+    machine load: the bare loop's N_step substeps, one `env.step`, then one
+    `LeggedEnv._rollout` of `physics`, another env of the same size (its substeps alone).
+    All start from episode 0 of seed 0: the same terrain and start.
+    """
+    env.set_seed(0)
+    td = env.reset()
+    model, data = _bare_loop(env)
+    n_step = env.base_env.n_step
+    base = physics.base_env
+    physics.set_seed(0)
+    physics.reset()
+    command = np.concatenate([np.zeros(base.n_joints), np.full(base.n_pairs, STAND_STIFFNESS)])
+    base._set_impedance(np.tile(command, (base.num_envs, 1)))
+    rollout = base._rollout
+    spent = np.zeros(3)
+    clock = time.perf_counter
+    for _ in range(control_steps):
+        start = clock()
+        mujoco.mj_step(model, data, nstep=n_step)
+        spent[0] += clock() - start
+        start = clock()
+        td["action"] = action
+        td = env.step(td)["next"]
+        spent[1] += clock() - start
+        start = clock()
+        rollout()
+        spent[2] += clock() - start
+    return spent
 
 
 def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 15, seconds: float = 20.0):
-    """Rows of {freq, num_envs, threads, bare_sps, env_sps, ratio, paired_ratio, speedup,
-    physics_speedup, physics_ratio}.
+    """Rows of {freq, num_envs, threads, bare_sps, env_sps, ratio, ratio_low, ratio_high,
+    speedup, physics_ratio, physics_speedup}.
 
-    Per frequency, each round times the bare loop, then the env at every `num_envs`, then
-    the env's rollouts alone, so that all of them see the same machine load. *_sps are the
-    best round's substeps per second (all envs' substeps counted); `ratio` is best env /
-    best bare, `paired_ratio` the median over rounds of env / bare within a round (robust
-    to the machine's drift between rounds), `speedup` env / the first `num_envs` env,
-    `physics_speedup` the same for the rollouts alone and `physics_ratio` the rollouts
-    alone / bare (the same C code: how far this machine's noise moves a ratio of equals).
+    Per frequency and `num_envs`, `repeats` rounds (after one untimed) of
+    `_interleaved_round`, each a `seconds` episode. *_sps are the best round of each
+    contender, in substeps per second (all envs' substeps counted). `ratio` is the
+    median over rounds of env / bare within a round (`ratio_low`, `ratio_high`: its
+    smallest and largest round), `physics_ratio` the same for the substeps alone (the
+    same C code as the bare loop: how far apart two equals read here); `speedup` and
+    `physics_speedup` are those medians over the first `num_envs`'.
     """
     rows = []
     for hz in freqs:
-        envs = [make_env("monoped", "mc", "nominal", freq=hz, num_envs=n, seed=0) for n in num_envs]
         steps = int(round(seconds * hz))
-        substeps = steps * envs[0].base_env.n_step
-        actions = [_standing_action(env) for env in envs]
-        bare, ours, physics = [], [], []  # seconds per round; ours, physics: [round][env]
-        for _ in range(repeats):
-            bare.append(_time_bare(envs[0], steps))
-            ours.append([_time_env(env, a, steps) for env, a in zip(envs, actions)])
-            physics.append([_time_physics(env, steps) for env in envs])
-        bare, ours, physics = np.array(bare), np.array(ours), np.array(physics)
-        n = np.array(num_envs)
-        env_sps = substeps * n / ours.min(0)
-        physics_sps = substeps * n / physics.min(0)
-        paired = np.median(n * bare[:, None] / ours, axis=0)
-        for i, env in enumerate(envs):
+        for n in num_envs:
+            env = make_env("monoped", "mc", "nominal", freq=hz, num_envs=n, seed=0)
+            physics = make_env("monoped", "mc", "nominal", freq=hz, num_envs=n, seed=0)
+            action = _standing_action(env)
+            _interleaved_round(env, action, physics, steps)  # untimed: first-call paths
+            spent = np.array([_interleaved_round(env, action, physics, steps) for _ in range(repeats)])
+            substeps = steps * env.base_env.n_step * n  # all envs'
+            ratio = n * spent[:, 0] / spent[:, 1]  # [round]: env / bare, in substeps/s
+            physics_ratio = n * spent[:, 0] / spent[:, 2]
             rows.append(
                 {
                     "freq": hz,
-                    "num_envs": num_envs[i],
+                    "num_envs": n,
                     "threads": env.base_env.batch.nthread,
-                    "bare_sps": substeps / bare.min(),
-                    "env_sps": float(env_sps[i]),
-                    "ratio": float(env_sps[i] * bare.min() / substeps),
-                    "paired_ratio": float(paired[i]),
-                    "speedup": float(env_sps[i] / env_sps[0]),
-                    "physics_speedup": float(physics_sps[i] / physics_sps[0]),
-                    "physics_ratio": float(physics_sps[i] * bare.min() / substeps),
+                    "bare_sps": substeps / n / spent[:, 0].min(),
+                    "env_sps": substeps / spent[:, 1].min(),
+                    "ratio": float(np.median(ratio)),
+                    "ratio_low": float(ratio.min()),
+                    "ratio_high": float(ratio.max()),
+                    "physics_ratio": float(np.median(physics_ratio)),
                 }
             )
+        first = rows[-len(num_envs)]
+        for row in rows[-len(num_envs) :]:
+            row["speedup"] = row["ratio"] / first["ratio"]
+            row["physics_speedup"] = row["physics_ratio"] / first["physics_ratio"]
     return rows
 
 
 def format_env_table(rows) -> str:
     lines = [
         "| ν_c (Hz) | num_envs | threads | bare mj_step (substeps/s) | our env (substeps/s) | env / bare "
-        "| env / bare, median of rounds | vs 1 env | its substeps alone / bare | its substeps alone, vs 1 env |",
+        "| env / bare, rounds' range | vs 1 env | its substeps alone / bare | its substeps alone, vs 1 env |",
         "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['freq']} | {r['num_envs']} | {r['threads']} | {r['bare_sps']:,.0f} | "
-            f"{r['env_sps']:,.0f} | {r['ratio']:.2f} | {r['paired_ratio']:.2f} | {r['speedup']:.2f}x | "
-            f"{r['physics_ratio']:.2f} | {r['physics_speedup']:.2f}x |"
+            f"{r['env_sps']:,.0f} | {r['ratio']:.2f} | {r['ratio_low']:.2f}–{r['ratio_high']:.2f} | "
+            f"{r['speedup']:.2f}x | {r['physics_ratio']:.2f} | {r['physics_speedup']:.2f}x |"
         )
     return "\n".join(lines)
 

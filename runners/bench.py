@@ -25,8 +25,8 @@ from muscoord.benchmarks import (
 )
 from muscoord.config import ConfigError
 
-# An env run is a 20 s episode (under a second): many of them, so that the best of each
-# contender comes from a quiet moment of a machine whose speed drifts.
+# An env round is a 20 s episode of each contender, in turns (a few seconds): the ratios
+# are medians over this many rounds.
 ENV_REPEATS = 15
 TRAIN_REPEATS = 3
 
@@ -38,7 +38,8 @@ def main(argv=None) -> None:
     parser.add_argument("--freq", type=int, default=3, help="step: the control frequency, Hz (default 3)")
     parser.add_argument("--num-envs", type=int, default=1, help="step: envs in the batch (default 1)")
     parser.add_argument("--repeats", type=int, default=None,
-                        help=f"best of this many interleaved runs (default: env {ENV_REPEATS}, train {TRAIN_REPEATS})")
+                        help=f"rounds of interleaved runs (default: env {ENV_REPEATS}, train {TRAIN_REPEATS}); "
+                             "env: medians over rounds, step and train: the best round")
     args = parser.parse_args(argv)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
           f"python {platform.python_version()}")

@@ -1,25 +1,42 @@
 """The benchmark code runs and its rows are consistent (speed itself is measured by
 `python -m runners.bench`, never asserted in tests)."""
 
+import mujoco
+import numpy as np
 import pytest
 
 from muscoord.benchmarks import env_benchmark, format_env_table, format_step_table, step_breakdown
 
 
 def test_env_benchmark_rows():
-    rows = env_benchmark(freqs=(20,), num_envs=(1, 2), repeats=1, seconds=0.5)
+    rows = env_benchmark(freqs=(20,), num_envs=(1, 2), repeats=3, seconds=0.5)
     assert [(r["freq"], r["num_envs"]) for r in rows] == [(20, 1), (20, 2)]
-    assert rows[0]["bare_sps"] == rows[1]["bare_sps"]  # one bare loop per round, shared
     for r in rows:
-        assert r["env_sps"] > 0 and r["ratio"] == pytest.approx(r["env_sps"] / r["bare_sps"])
-        assert r["paired_ratio"] > 0
-    assert rows[0]["speedup"] == 1.0
-    assert rows[1]["speedup"] == pytest.approx(rows[1]["env_sps"] / rows[0]["env_sps"])
+        assert r["env_sps"] > 0 and r["bare_sps"] > 0 and r["physics_ratio"] > 0
+        assert r["ratio_low"] <= r["ratio"] <= r["ratio_high"]
+    assert rows[0]["speedup"] == 1.0 and rows[0]["physics_speedup"] == 1.0
+    assert rows[1]["speedup"] == pytest.approx(rows[1]["ratio"] / rows[0]["ratio"])
+    assert rows[1]["physics_speedup"] == pytest.approx(rows[1]["physics_ratio"] / rows[0]["physics_ratio"])
     table = format_env_table(rows)
     assert table.count("\n") == 3 and "| 20 | 2 |" in table
-    assert rows[0]["physics_speedup"] == 1.0 and rows[1]["physics_speedup"] > 0
-    # the rollouts alone against bare, consistent with their speedup column
-    assert rows[1]["physics_ratio"] == pytest.approx(rows[0]["physics_ratio"] * rows[1]["physics_speedup"])
+
+
+def test_interleaved_round_runs_every_contender_from_the_same_start():
+    """The bare loop, the env and the physics-only env step the same physics: after a
+    round, env 0 of each is where the bare loop is (the standing action: θ_eq = 0 and
+    k = 1000 Nm/rad on every pair)."""
+    from muscoord.benchmarks import _bare_loop, _interleaved_round, _standing_action
+    from muscoord.make import make_env
+
+    env, physics = (make_env("monoped", "mc", "nominal", freq=20, num_envs=2, seed=0) for _ in range(2))
+    spent = _interleaved_round(env, _standing_action(env), physics, control_steps=5)
+    assert spent.shape == (3,) and (spent > 0).all()
+    reference = make_env("monoped", "mc", "nominal", freq=20, num_envs=1, seed=0)
+    reference.reset()
+    model, data = _bare_loop(reference)
+    mujoco.mj_step(model, data, nstep=5 * reference.base_env.n_step)
+    for e in (env, physics):  # env 0 of each batch: episode 0 of seed 0, as the bare loop
+        np.testing.assert_allclose(e.base_env._qpos[0], data.qpos, rtol=0, atol=1e-9)
 
 
 def test_step_breakdown_parts_add_up():
