@@ -286,7 +286,7 @@ def _sb3_learner(algo, obs_dim, action_dim, fill):
     try:
         import gymnasium as gym
         import stable_baselines3
-        from stable_baselines3.common.logger import configure
+        from stable_baselines3.common.logger import Logger
     except ImportError:
         return None
 
@@ -307,7 +307,7 @@ def _sb3_learner(algo, obs_dim, action_dim, fill):
         ent_coef=f"auto_{float(algo.alpha_init)}", target_entropy="auto",
         policy_kwargs=dict(net_arch=hidden, activation_fn=torch.nn.ReLU), device="cpu", seed=0, verbose=0,
     )
-    model.set_logger(configure(None, []))
+    model.set_logger(Logger(folder=None, output_formats=[]))  # silent; configure() would make a /tmp/SB3-* folder
     rb, data = model.replay_buffer, _random_transitions(fill, obs_dim, action_dim)
     rb.observations[:fill, 0] = data["observation"].numpy()
     rb.next_observations[:fill, 0] = data["next", "observation"].numpy()

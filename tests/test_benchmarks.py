@@ -56,3 +56,16 @@ def test_bench_bad_input_is_an_error_not_a_trace(argv, words, capsys):
     with pytest.raises(SystemExit) as exit_:
         main(argv)
     assert exit_.value.code == 2 and words in capsys.readouterr().err
+
+
+def test_sb3_contender_leaves_no_log_folder(tmp_path, monkeypatch):
+    """SB3's configure() makes tempdir/SB3-<date> per call; the bench must not litter."""
+    pytest.importorskip("stable_baselines3")
+    import tempfile
+
+    from muscoord.benchmarks import _algo_config, _sb3_learner
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    model = _sb3_learner(_algo_config(batch_size=32), obs_dim=11, action_dim=8, fill=64)
+    model.train(gradient_steps=2, batch_size=32)
+    assert list(tmp_path.iterdir()) == []
