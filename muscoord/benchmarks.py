@@ -28,6 +28,30 @@ from muscoord.make import make_env
 STAND_STIFFNESS = 1000.0  # Nm/rad, every pair
 
 
+def cpu_ticks() -> tuple[int, int] | None:
+    """(steal, total) clock ticks of all CPUs so far, from Linux's /proc/stat; None elsewhere.
+
+    Steal is the time a virtual machine's CPUs were ready but its host ran something
+    else: the share of it over a benchmark says how contended the machine was.
+    """
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+    except OSError:
+        return None
+    if not fields or fields[0] != "cpu" or len(fields) < 9:
+        return None
+    ticks = [int(x) for x in fields[1:]]
+    return ticks[7], sum(ticks[:8])  # user nice system idle iowait irq softirq steal
+
+
+def steal_share(before, after) -> float | None:
+    """Steal as a share of all CPU time between two `cpu_ticks()` readings, or None."""
+    if before is None or after is None or after[1] <= before[1]:
+        return None
+    return (after[0] - before[0]) / (after[1] - before[1])
+
+
 def _standing_action(env) -> torch.Tensor:
     """The normalized MC action for θ_eq = 0 and k = STAND_STIFFNESS on every pair."""
     base = env.base_env

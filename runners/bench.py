@@ -16,10 +16,12 @@ import os
 import platform
 
 from muscoord.benchmarks import (
+    cpu_ticks,
     env_benchmark,
     format_env_table,
     format_step_table,
     format_train_table,
+    steal_share,
     step_breakdown,
     train_benchmark,
 )
@@ -43,6 +45,7 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
           f"python {platform.python_version()}")
+    ticks = cpu_ticks()
     try:
         if args.what == "env":
             print(format_env_table(env_benchmark(repeats=args.repeats or ENV_REPEATS)))
@@ -53,6 +56,9 @@ def main(argv=None) -> None:
             print(format_train_table(train_benchmark(repeats=args.repeats or TRAIN_REPEATS)))
     except ConfigError as err:  # a bad --freq or --num-envs: say so, no trace
         parser.error(str(err))
+    steal = steal_share(ticks, cpu_ticks())
+    if steal is not None:
+        print(f"\nCPU steal during the run: {steal:.1%} of all CPU time (the VM's host running others)")
 
 
 if __name__ == "__main__":

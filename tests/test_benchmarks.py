@@ -69,3 +69,12 @@ def test_sb3_contender_leaves_no_log_folder(tmp_path, monkeypatch):
     model = _sb3_learner(_algo_config(batch_size=32), obs_dim=11, action_dim=8, fill=64)
     model.train(gradient_steps=2, batch_size=32)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_steal_share():
+    from muscoord.benchmarks import cpu_ticks, steal_share
+
+    assert steal_share((10, 1000), (60, 2000)) == pytest.approx(0.05)
+    assert steal_share(None, (60, 2000)) is None and steal_share((10, 1000), (10, 1000)) is None
+    ticks = cpu_ticks()  # Linux: (steal, total) with steal part of the total
+    assert ticks is None or 0 <= ticks[0] <= ticks[1]
