@@ -55,7 +55,8 @@ class ObservationView(Transform):
     """Concatenates slices of tensors into `observation` [*B, dim].
 
     parts: (key, index) pairs; index is a list of positions along the last
-    dimension, or None for the whole tensor.
+    dimension, or None for the whole tensor. A view of one whole tensor (nominal) is
+    that tensor itself, not a copy, as `RenameTransform(create_copy=True)` gives it.
     """
 
     def __init__(self, parts, out_key: str = "observation"):
