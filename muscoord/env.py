@@ -50,7 +50,7 @@ from torchrl.envs import EnvBase
 
 from muscoord.bodies import compile_model, terrain_heights
 from muscoord.config import ConfigError
-from muscoord.muscles import damping, incidence_matrix
+from muscoord.muscles import incidence_matrix
 
 SUBSTEP_KEYS = ("joint_angle", "joint_velocity", "joint_torque")
 MONOPED_TERMS = ("healthy", "forward", "ctrl", "knee")
@@ -138,6 +138,7 @@ class LeggedEnv(EnvBase):
         self._incidence_t = np.ascontiguousarray(self.incidence.T)
         # views of each env's servo gains: kp = gainprm[:, 0], [-kp, -kv] = biasprm[:, 1:3]
         self._gains = [(m.actuator_gainprm[:, 0], m.actuator_biasprm[:, 1:3]) for m in self.models]
+        self._bias = np.empty((num_envs, self.n_pairs, 2))  # scratch: [-k, -d] per pair, copied into _gains
         self._site_xpos = self.batch.bind("site_xpos") if self.is_biped else None
         self._record = {
             "sensordata": np.empty((num_envs, self.n_step, body.model.nsensordata))
@@ -319,9 +320,12 @@ class LeggedEnv(EnvBase):
     def _set_impedance(self, cmd: np.ndarray) -> None:
         """Servo gains kp = k, kv = d of every pair and controls A θ_eq, from cmd [B, nj + np]."""
         k = cmd[:, self.n_joints :]
-        bias = np.empty((self.num_envs, self.n_pairs, 2))  # biasprm[:, 1:3] = [-k, -d]
+        bias = self._bias  # biasprm[:, 1:3] = [-k, -d], d = damping(k) = sqrt(c_kd k), in place
         np.negative(k, out=bias[:, :, 0])
-        np.negative(damping(k, self.c_kd), out=bias[:, :, 1])
+        d = bias[:, :, 1]
+        np.multiply(k, self.c_kd, out=d)
+        np.sqrt(d, out=d)
+        np.negative(d, out=d)
         for (kp, kv), k_i, bias_i in zip(self._gains, k, bias):
             kp[:] = k_i
             kv[:] = bias_i

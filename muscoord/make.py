@@ -11,7 +11,7 @@ import re
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import Compose, TransformedEnv
 
 from muscoord.config import ConfigError, check_choice, group_options, load_group
@@ -30,8 +30,8 @@ class ComposedEnv(TransformedEnv):
     completing missing done keys twice), which at 20 Hz is a third of the physics.
     `LeggedEnv` always emits `done`, `terminated`, `truncated` and `reward` with their
     spec shapes, so for an input without `_step` (partial steps) or `next` (presets),
-    and without type checks, the step is: inverse transforms (on a shallow clone of the
-    input, as `Transform.inv` makes), base step, transforms.
+    and without type checks, the step is: inverse transforms (on a shallow copy of the
+    input's top level, where `Transform.inv` clones nested entries too), base step, transforms.
     Anything else goes through TorchRL's own `step`. A test holds both to the same
     outputs.
     """
@@ -46,9 +46,11 @@ class ComposedEnv(TransformedEnv):
         ):
             return super().step(tensordict)
         # Compose._inv_call and Compose._step, with one iteration of the chain (indexing
-        # an nn.ModuleList costs microseconds), on Transform.inv's shallow clone
+        # an nn.ModuleList costs microseconds), on a copy of the input's top level (as
+        # Transform.inv's shallow clone, which clones nested entries too: the inverse
+        # transforms only set top-level keys)
         transforms = list(self.transform.transforms)
-        data_in = tensordict.clone(recurse=False)
+        data_in = TensorDict._new_unsafe(dict(tensordict.items()), batch_size=base.batch_size, device=tensordict.device)
         for t in reversed(transforms):
             data_in = t._inv_call(data_in)
         next_data = base._step(data_in)
