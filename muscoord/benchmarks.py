@@ -72,6 +72,26 @@ def _time_env(env, action, control_steps: int) -> float:
     return time.perf_counter() - start
 
 
+def _standing_rollout(env):
+    """`LeggedEnv._rollout` of env (the substeps alone), after a reset to episode 0 of
+    seed 0 with the standing gains set."""
+    base = env.base_env
+    env.set_seed(0)
+    env.reset()
+    command = np.concatenate([np.zeros(base.n_joints), np.full(base.n_pairs, STAND_STIFFNESS)])
+    base._set_impedance(np.tile(command, (base.num_envs, 1)))
+    return base._rollout
+
+
+def _time_rollouts(env, control_steps: int) -> float:
+    """Seconds of one episode of the env's substeps alone."""
+    rollout = _standing_rollout(env)
+    start = time.perf_counter()
+    for _ in range(control_steps):
+        rollout()
+    return time.perf_counter() - start
+
+
 def _bare_loop(env):
     """A copy of env 0's model with the standing gains and an MjData at env 0's initial
     state (call after env.reset()): what the bare loop steps with mj_step in C."""
@@ -100,12 +120,7 @@ def _interleaved_round(env, action, physics, control_steps: int) -> np.ndarray:
     td = env.reset()
     model, data = _bare_loop(env)
     n_step = env.base_env.n_step
-    base = physics.base_env
-    physics.set_seed(0)
-    physics.reset()
-    command = np.concatenate([np.zeros(base.n_joints), np.full(base.n_pairs, STAND_STIFFNESS)])
-    base._set_impedance(np.tile(command, (base.num_envs, 1)))
-    rollout = base._rollout
+    rollout = _standing_rollout(physics)
     spent = np.zeros(3)
     clock = time.perf_counter
     for _ in range(control_steps):
@@ -122,25 +137,33 @@ def _interleaved_round(env, action, physics, control_steps: int) -> np.ndarray:
     return spent
 
 
-def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 15, seconds: float = 20.0):
+def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 11, seconds: float = 20.0):
     """Rows of {freq, num_envs, threads, bare_sps, env_sps, ratio, ratio_low, ratio_high,
-    speedup, physics_ratio, physics_speedup}.
+    physics_ratio, speedup, physics_speedup}.
 
-    Per frequency and `num_envs`, `repeats` rounds (after one untimed) of
-    `_interleaved_round`, each a `seconds` episode. *_sps are the best round of each
-    contender, in substeps per second (all envs' substeps counted). `ratio` is the
-    median over rounds of env / bare within a round (`ratio_low`, `ratio_high`: its
-    smallest and largest round), `physics_ratio` the same for the substeps alone (the
-    same C code as the bare loop: how far apart two equals read here); `speedup` and
-    `physics_speedup` are those medians over the first `num_envs`'.
+    env / bare: per frequency and `num_envs`, `repeats` rounds (after one untimed) of
+    `_interleaved_round`, each a `seconds` episode. *_sps are each contender's best
+    round, in substeps per second (all envs' substeps counted). `ratio` is the median
+    over rounds of env / bare within a round (`ratio_low`, `ratio_high`: its smallest
+    and largest round), `physics_ratio` the same for the substeps alone (the same C code
+    as the bare loop: how far apart two equals read here).
+
+    vs 1 env: `repeats` rounds in which each `num_envs` runs one whole episode, then its
+    substeps alone do (`_time_rollouts`); `speedup` and `physics_speedup` are medians
+    over rounds of substeps/s against the first `num_envs`' within the round. Whole
+    episodes here, not turns per step, as the thread pool's work right before slows a
+    single-threaded turn (it slowed the bare loop by up to 30 %).
     """
     rows = []
     for hz in freqs:
         steps = int(round(seconds * hz))
+        envs, actions = [], []
         for n in num_envs:
             env = make_env("monoped", "mc", "nominal", freq=hz, num_envs=n, seed=0)
             physics = make_env("monoped", "mc", "nominal", freq=hz, num_envs=n, seed=0)
             action = _standing_action(env)
+            envs.append(env)
+            actions.append(action)
             _interleaved_round(env, action, physics, steps)  # untimed: first-call paths
             spent = np.array([_interleaved_round(env, action, physics, steps) for _ in range(repeats)])
             substeps = steps * env.base_env.n_step * n  # all envs'
@@ -159,10 +182,16 @@ def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 15, seconds: fl
                     "physics_ratio": float(np.median(physics_ratio)),
                 }
             )
-        first = rows[-len(num_envs)]
-        for row in rows[-len(num_envs) :]:
-            row["speedup"] = row["ratio"] / first["ratio"]
-            row["physics_speedup"] = row["physics_ratio"] / first["physics_ratio"]
+        n = np.array(num_envs, dtype=float)
+        episodes = np.array(
+            [[_time_env(env, a, steps) for env, a in zip(envs, actions)] + [_time_rollouts(env, steps) for env in envs]
+             for _ in range(repeats)]
+        )  # [round, env then rollouts alone] seconds
+        env_sps, alone_sps = n / episodes[:, : len(n)], n / episodes[:, len(n) :]  # [round, num_envs], per step
+        speedup = np.median(env_sps / env_sps[:, :1], axis=0)
+        physics_speedup = np.median(alone_sps / alone_sps[:, :1], axis=0)
+        for row, s_env, s_alone in zip(rows[-len(n) :], speedup, physics_speedup):
+            row["speedup"], row["physics_speedup"] = float(s_env), float(s_alone)
     return rows
 
 

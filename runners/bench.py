@@ -29,7 +29,7 @@ from muscoord.config import ConfigError
 
 # An env round is a 20 s episode of each contender, in turns (a few seconds): the ratios
 # are medians over this many rounds.
-ENV_REPEATS = 15
+ENV_REPEATS = 11
 TRAIN_REPEATS = 3
 
 

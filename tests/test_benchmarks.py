@@ -15,8 +15,7 @@ def test_env_benchmark_rows():
         assert r["env_sps"] > 0 and r["bare_sps"] > 0 and r["physics_ratio"] > 0
         assert r["ratio_low"] <= r["ratio"] <= r["ratio_high"]
     assert rows[0]["speedup"] == 1.0 and rows[0]["physics_speedup"] == 1.0
-    assert rows[1]["speedup"] == pytest.approx(rows[1]["ratio"] / rows[0]["ratio"])
-    assert rows[1]["physics_speedup"] == pytest.approx(rows[1]["physics_ratio"] / rows[0]["physics_ratio"])
+    assert rows[1]["speedup"] > 0 and rows[1]["physics_speedup"] > 0  # whole-episode rounds of their own
     table = format_env_table(rows)
     assert table.count("\n") == 3 and "| 20 | 2 |" in table
 
