@@ -165,6 +165,17 @@ def _differences(a, b, prefix="") -> list[str]:
     return [] if a == b else [f"{prefix[:-1]}: {a!r} -> {b!r}"]
 
 
+def _absent_keys(defaults: dict, saved: dict, prefix: str = "") -> list[str]:
+    """Dotted keys of `defaults` (nested dicts) that `saved` lacks."""
+    out = []
+    for key, value in defaults.items():
+        if key not in saved:
+            out.append(f"{prefix}{key}")
+        elif isinstance(value, dict) and isinstance(saved[key], dict):
+            out += _absent_keys(value, saved[key], f"{prefix}{key}.")
+    return out
+
+
 # ---------------------------------------------------------------------------- files
 class MetricsFile:
     """metrics.csv: one row per collected batch, appended and flushed as it comes."""
@@ -487,8 +498,15 @@ def load_policy(run_dir: str | Path, device="cpu"):
     if not (run_dir / CONFIG).exists() or not (run_dir / CHECKPOINT).exists():
         raise ConfigError(f"{run_dir} is not a run folder with {CONFIG} and {CHECKPOINT}")
     cfg = OmegaConf.load(run_dir / CONFIG)
-    # a run saved before a task key existed: that key takes today's default
-    cfg.task = OmegaConf.merge(load_group("task", cfg.task.name), cfg.task)
+    # a run saved before a task key existed: that key takes today's default, said aloud
+    defaults = load_group("task", cfg.task.name)
+    filled = _absent_keys(OmegaConf.to_container(defaults), OmegaConf.to_container(cfg.task), "task.")
+    if filled:
+        log.warning(
+            "%s was saved before these task keys existed; they take today's defaults: %s",
+            run_dir, ", ".join(f"{key}={OmegaConf.select(defaults, key[5:])!r}" for key in filled),
+        )
+    cfg.task = OmegaConf.merge(defaults, cfg.task)
     probe = build_env(cfg, num_envs=1, seed=0, device=device)
     sac = make_sac(cfg.algo, obs_dim=probe.observation_spec["observation"].shape[-1],
                    action_dim=probe.action_spec.shape[-1], gamma=float(cfg.algo.gamma), device=device)

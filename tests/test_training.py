@@ -237,3 +237,29 @@ def test_evaluation_counts_unstable_episodes(monkeypatch):
     result = evaluate(lambda td: td.set("action", stand), env, episodes=2)
     assert result["unstable_episodes"] == 1
     assert result["successes"] == [False, True]
+
+
+def test_old_run_folder_names_the_task_keys_it_lacked(tmp_path, caplog):
+    """A run saved before a task key existed loads with today's default for it, and says so."""
+    import logging
+
+    from omegaconf import OmegaConf, open_dict
+
+    from muscoord.agent import make_sac
+
+    cfg = cfg_of(*TINY)
+    sac = make_sac(cfg.algo, obs_dim=11, action_dim=8, gamma=float(cfg.algo.gamma), device="cpu")
+    torch.save({"sac": sac.state_dict(), "frames": 0}, tmp_path / "checkpoint.pt")
+    OmegaConf.save(cfg, tmp_path / "config.yaml")
+    with caplog.at_level(logging.WARNING, logger="muscoord"):
+        training.load_policy(tmp_path)
+    assert "defaults" not in caplog.text  # a complete folder: nothing to say
+    clip, z = float(cfg.task.qvel_clip), list(cfg.task.healthy.z)
+    with open_dict(cfg):
+        del cfg.task.qvel_clip
+        del cfg.task.healthy.z
+    OmegaConf.save(cfg, tmp_path / "config.yaml")
+    with caplog.at_level(logging.WARNING, logger="muscoord"):
+        loaded, _, _ = training.load_policy(tmp_path)
+    assert f"task.qvel_clip={clip!r}" in caplog.text and "task.healthy.z=" in caplog.text
+    assert float(loaded.task.qvel_clip) == clip and list(loaded.task.healthy.z) == z
