@@ -10,8 +10,10 @@ The three take turns every control period (a: one period, b: one step, c: one
 rollout), so that a drift of the machine's speed, which on a shared VM lasts seconds to
 minutes, slows all of them alike; ratios are taken within a round, then the median over
 rounds. Each `num_envs` is timed in its own rounds, as an env of 8 between the steps of
-an env of 1 slows the 1 (it leaves the caches to the 8). Each round runs from episode 0
-of seed 0 (same terrain, same start).
+an env of 1 slows the 1 (it leaves the caches to the 8). The speedup of many envs over
+one comes from rounds of whole episodes of each instead, as the thread pool's work right
+before a single-threaded turn slows that turn. Each round runs from episode 0 of seed 0
+(same terrain, same start).
 """
 
 from __future__ import annotations
