@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from muscoord.make import make_env
+from muscoord.muscles import damping
 
 STAND_STIFFNESS = 1000.0  # Nm/rad, every pair
 
@@ -102,7 +103,7 @@ def _bare_loop(env):
     k = np.full(base.n_pairs, STAND_STIFFNESS)
     model.actuator_gainprm[:, 0] = k
     model.actuator_biasprm[:, 1] = -k
-    model.actuator_biasprm[:, 2] = -np.sqrt(base.c_kd * k)
+    model.actuator_biasprm[:, 2] = -damping(k, base.c_kd)
     data = mujoco.MjData(model)
     data.qpos[:] = base._qpos[0]
     data.qvel[:] = base._qvel[0]

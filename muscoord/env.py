@@ -50,7 +50,7 @@ from torchrl.envs import EnvBase
 
 from muscoord.bodies import compile_model, terrain_heights
 from muscoord.config import ConfigError
-from muscoord.muscles import incidence_matrix
+from muscoord.muscles import damping, incidence_matrix
 
 SUBSTEP_KEYS = ("joint_angle", "joint_velocity", "joint_torque")
 MONOPED_TERMS = ("healthy", "forward", "ctrl", "knee")
@@ -320,12 +320,9 @@ class LeggedEnv(EnvBase):
     def _set_impedance(self, cmd: np.ndarray) -> None:
         """Servo gains kp = k, kv = d of every pair and controls A θ_eq, from cmd [B, nj + np]."""
         k = cmd[:, self.n_joints :]
-        bias = self._bias  # biasprm[:, 1:3] = [-k, -d], d = damping(k) = sqrt(c_kd k), in place
+        bias = self._bias  # biasprm[:, 1:3] = [-k, -d], written in place
         np.negative(k, out=bias[:, :, 0])
-        d = bias[:, :, 1]
-        np.multiply(k, self.c_kd, out=d)
-        np.sqrt(d, out=d)
-        np.negative(d, out=d)
+        np.negative(damping(k, self.c_kd, out=bias[:, :, 1]), out=bias[:, :, 1])
         for (kp, kv), k_i, bias_i in zip(self._gains, k, bias):
             kp[:] = k_i
             kv[:] = bias_i
@@ -394,7 +391,7 @@ class LeggedEnv(EnvBase):
         if broken:
             scalars[:, unstable] = 0.0
             state[unstable] = 0.0
-        np.add.reduce(scalars[:nt], axis=0, out=scalars[nt])  # np.sum's Python wrapper costs more
+        _sum(scalars[:nt], 0, out=scalars[nt])
         # flags [4, B, 1]: unstable, done, terminated (not healthy), truncated (time limit)
         flags = np.empty((4, self.num_envs, 1), dtype=bool)
         flags[0, :, 0] = unstable

@@ -23,9 +23,13 @@ def incidence_matrix(pairs, n_joints: int) -> np.ndarray:
     return a
 
 
-def damping(stiffness, c_kd: float):
-    """d = sqrt(c_kd k), Nms/rad, elementwise; k in Nm/rad (>= 0)."""
-    return np.sqrt(c_kd * np.asarray(stiffness))
+def damping(stiffness, c_kd: float, out: np.ndarray | None = None):
+    """d = sqrt(c_kd k), Nms/rad, elementwise; k in Nm/rad (>= 0); written into `out`
+    (an array of k's shape) when given, as the control step does."""
+    if out is None:
+        return np.sqrt(c_kd * np.asarray(stiffness))
+    np.multiply(c_kd, stiffness, out=out)
+    return np.sqrt(out, out=out)
 
 
 def joint_matrix(pair_values, incidence: np.ndarray) -> np.ndarray:

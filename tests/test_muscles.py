@@ -20,3 +20,10 @@ def test_monoped_and_biped_pair_matrices():
 
 def test_damping_follows_stiffness():
     np.testing.assert_allclose(damping([0.0, 1500.0, 50.0], 0.02), [0.0, np.sqrt(30.0), 1.0])
+
+
+def test_damping_in_place_equals_damping():
+    k = np.array([[0.0, 1500.0, 50.0, 333.3]])
+    out = np.empty_like(k)
+    assert damping(k, 0.02, out=out) is out
+    np.testing.assert_array_equal(out, damping(k, 0.02))
