@@ -169,7 +169,7 @@ def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 11, seconds: fl
             actions.append(action)
             _interleaved_round(env, action, physics, steps)  # untimed: first-call paths
             spent = np.array([_interleaved_round(env, action, physics, steps) for _ in range(repeats)])
-            substeps = steps * env.base_env.n_step * n  # all envs'
+            substeps = steps * env.base_env.n_step  # of one env (the bare loop is one)
             ratio = n * spent[:, 0] / spent[:, 1]  # [round]: env / bare, in substeps/s
             physics_ratio = n * spent[:, 0] / spent[:, 2]
             rows.append(
@@ -177,8 +177,8 @@ def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 11, seconds: fl
                     "freq": hz,
                     "num_envs": n,
                     "threads": env.base_env.batch.nthread,
-                    "bare_sps": substeps / n / spent[:, 0].min(),
-                    "env_sps": substeps / spent[:, 1].min(),
+                    "bare_sps": substeps / spent[:, 0].min(),
+                    "env_sps": n * substeps / spent[:, 1].min(),
                     "ratio": float(np.median(ratio)),
                     "ratio_low": float(ratio.min()),
                     "ratio_high": float(ratio.max()),
@@ -190,7 +190,7 @@ def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 11, seconds: fl
             [[_time_env(env, a, steps) for env, a in zip(envs, actions)] + [_time_rollouts(env, steps) for env in envs]
              for _ in range(repeats)]
         )  # [round, env then rollouts alone] seconds
-        env_sps, alone_sps = n / episodes[:, : len(n)], n / episodes[:, len(n) :]  # [round, num_envs], per step
+        env_sps, alone_sps = n / episodes[:, : len(n)], n / episodes[:, len(n) :]  # [round, num_envs]: ∝ substeps/s
         speedup = np.median(env_sps / env_sps[:, :1], axis=0)
         physics_speedup = np.median(alone_sps / alone_sps[:, :1], axis=0)
         for row, s_env, s_alone in zip(rows[-len(n) :], speedup, physics_speedup):

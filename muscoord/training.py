@@ -500,11 +500,11 @@ def load_policy(run_dir: str | Path, device="cpu"):
     cfg = OmegaConf.load(run_dir / CONFIG)
     # a run saved before a task key existed: that key takes today's default, said aloud
     defaults = load_group("task", cfg.task.name)
-    filled = _absent_keys(OmegaConf.to_container(defaults), OmegaConf.to_container(cfg.task), "task.")
+    filled = _absent_keys(OmegaConf.to_container(defaults), OmegaConf.to_container(cfg.task))
     if filled:
         log.warning(
             "%s was saved before these task keys existed; they take today's defaults: %s",
-            run_dir, ", ".join(f"{key}={OmegaConf.select(defaults, key[5:])!r}" for key in filled),
+            run_dir, ", ".join(f"task.{key}={OmegaConf.select(defaults, key)!r}" for key in filled),
         )
     cfg.task = OmegaConf.merge(defaults, cfg.task)
     probe = build_env(cfg, num_envs=1, seed=0, device=device)
