@@ -43,6 +43,8 @@ def main(argv=None) -> None:
                         help=f"rounds of interleaved runs (default: env {ENV_REPEATS}, train {TRAIN_REPEATS}); "
                              "env: medians over rounds, step and train: the best round")
     args = parser.parse_args(argv)
+    if args.repeats is not None and args.repeats < 1:
+        parser.error(f"--repeats must be >= 1, got {args.repeats}")
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
           f"python {platform.python_version()}")
     ticks = cpu_ticks()
