@@ -213,6 +213,34 @@ def format_env_table(rows) -> str:
     return "\n".join(lines)
 
 
+# The goals of the env's speed (issue 2): one env at 3 Hz keeps at least this share of
+# the bare loop's substeps/s, and 8 envs on 2 threads run at least this many times one env.
+RATIO_GOAL = (3, 1, 0.9)  # (Hz, num_envs, env / bare)
+SPEEDUP_GOAL = (8, 1.6)  # (num_envs, vs 1 env)
+BUSY_STEAL = 0.02  # above this CPU steal share a run is read as a busy host's
+
+
+def format_env_goals(rows, steal: float | None = None) -> str:
+    """A line per goal the rows measure, with its value and met / missed; with `steal`
+    (the run's CPU steal share) above BUSY_STEAL, a line that the host was busy."""
+    lines = []
+    hz, n, goal = RATIO_GOAL
+    for r in rows:
+        if (r["freq"], r["num_envs"]) == (hz, n):
+            verdict = "met" if r["ratio"] >= goal else "missed"
+            lines.append(f"goal: {hz} Hz, {n} env, env / bare >= {goal}: {r['ratio']:.3f} ({verdict})")
+    n, goal = SPEEDUP_GOAL
+    for r in rows:
+        if r["num_envs"] == n and r["threads"] == 2:
+            verdict = "met" if r["speedup"] >= goal else "missed"
+            lines.append(f"goal: {r['freq']} Hz, {n} envs on 2 threads >= {goal}x 1 env: "
+                         f"{r['speedup']:.2f}x ({verdict})")
+    if steal is not None and steal > BUSY_STEAL:
+        lines.append(f"the host was busy ({steal:.1%} CPU steal): the env's Python, run on caches the "
+                     "physics has just used, slows more than the physics then, and env / bare reads low")
+    return "\n".join(lines)
+
+
 # ---------------------------------------------------------------------------- step
 # `step_breakdown` (`python -m runners.bench step`): where one control step of the
 # composed env goes, for the same standing monoped (1 env by default): timers around the substeps

@@ -18,6 +18,7 @@ import platform
 from muscoord.benchmarks import (
     cpu_ticks,
     env_benchmark,
+    format_env_goals,
     format_env_table,
     format_step_table,
     format_train_table,
@@ -50,7 +51,8 @@ def main(argv=None) -> None:
     ticks = cpu_ticks()
     try:
         if args.what == "env":
-            print(format_env_table(env_benchmark(repeats=args.repeats or ENV_REPEATS)))
+            rows = env_benchmark(repeats=args.repeats or ENV_REPEATS)
+            print(format_env_table(rows))
         elif args.what == "step":
             parts = step_breakdown(freq=args.freq, repeats=args.repeats or ENV_REPEATS, num_envs=args.num_envs)
             print(format_step_table(parts, freq=args.freq, num_envs=args.num_envs))
@@ -61,6 +63,8 @@ def main(argv=None) -> None:
     steal = steal_share(ticks, cpu_ticks())
     if steal is not None:
         print(f"\nCPU steal during the run: {steal:.1%} of all CPU time (the VM's host running others)")
+    if args.what == "env":
+        print(format_env_goals(rows, steal))
 
 
 if __name__ == "__main__":

@@ -78,3 +78,22 @@ def test_steal_share():
     assert steal_share(None, (60, 2000)) is None and steal_share((10, 1000), (10, 1000)) is None
     ticks = cpu_ticks()  # Linux: (steal, total) with steal part of the total
     assert ticks is None or 0 <= ticks[0] <= ticks[1]
+
+
+def test_env_goals_say_met_or_missed_and_flag_a_busy_host():
+    from muscoord.benchmarks import format_env_goals
+
+    def row(freq, n, threads, ratio, speedup):
+        return {"freq": freq, "num_envs": n, "threads": threads, "ratio": ratio, "speedup": speedup}
+
+    rows = [row(3, 1, 1, 0.93, 1.0), row(3, 8, 2, 1.9, 1.59), row(20, 1, 1, 0.7, 1.0), row(20, 8, 2, 1.6, 1.8)]
+    lines = format_env_goals(rows, steal=0.001).splitlines()
+    assert lines == [
+        "goal: 3 Hz, 1 env, env / bare >= 0.9: 0.930 (met)",
+        "goal: 3 Hz, 8 envs on 2 threads >= 1.6x 1 env: 1.59x (missed)",
+        "goal: 20 Hz, 8 envs on 2 threads >= 1.6x 1 env: 1.80x (met)",
+    ]
+    rows[0]["ratio"] = 0.899
+    busy = format_env_goals(rows, steal=0.08)
+    assert "0.899 (missed)" in busy and "host was busy (8.0% CPU steal)" in busy
+    assert "busy" not in format_env_goals(rows, steal=None)
