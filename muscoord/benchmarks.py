@@ -9,8 +9,9 @@ be read against what the physics itself gains from the thread pool.
 The three take turns every control period (a: one period, b: one step, c: one
 rollout), so that a drift of the machine's speed, which on a shared VM lasts seconds to
 minutes, slows all of them alike; ratios are taken within a round, then the median over
-rounds. Each `num_envs` is timed in its own rounds, as an env of 8 between the steps of
-an env of 1 slows the 1 (it leaves the caches to the 8). The speedup of many envs over
+rounds. Each frequency and `num_envs` is timed in its own rounds, as an env of 8 between
+the steps of an env of 1 slows the 1 (it leaves the caches to the 8); the rounds of all
+of them alternate, so each one's rounds span the whole run. The speedup of many envs over
 one comes from rounds of whole episodes of each instead, as the thread pool's work right
 before a single-threaded turn slows that turn. Each round runs from episode 0 of seed 0
 (same terrain, same start).
@@ -142,59 +143,63 @@ def _interleaved_round(env, action, physics, control_steps: int) -> np.ndarray:
 
 def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 11, seconds: float = 20.0):
     """Rows of {freq, num_envs, threads, bare_sps, env_sps, ratio, ratio_low, ratio_high,
-    physics_ratio, speedup, physics_speedup}.
+    physics_ratio, speedup, physics_speedup}, one per frequency and `num_envs`.
 
-    env / bare: per frequency and `num_envs`, `repeats` rounds (after one untimed) of
-    `_interleaved_round`, each a `seconds` episode. *_sps are each contender's best
-    round, in substeps per second (all envs' substeps counted). `ratio` is the median
-    over rounds of env / bare within a round (`ratio_low`, `ratio_high`: its smallest
-    and largest round), `physics_ratio` the same for the substeps alone (the same C code
-    as the bare loop: how far apart two equals read here).
+    env / bare: `repeats` rounds (after one untimed) of `_interleaved_round` per row, each
+    a `seconds` episode; round r of every row runs before round r + 1 of any, so that
+    each row's rounds span the whole run and a slow phase of the machine lasting a
+    minute lands on a few rounds of every row, not on all the rounds of one. *_sps are
+    each contender's best round, in substeps per second (all envs' substeps counted).
+    `ratio` is the median over rounds of env / bare within a round (`ratio_low`,
+    `ratio_high`: its smallest and largest round), `physics_ratio` the same for the
+    substeps alone (the same C code as the bare loop: how far apart two equals read here).
 
-    vs 1 env: `repeats` rounds in which each `num_envs` runs one whole episode, then its
-    substeps alone do (`_time_rollouts`); `speedup` and `physics_speedup` are medians
-    over rounds of substeps/s against the first `num_envs`' within the round. Whole
-    episodes here, not turns per step, as the thread pool's work right before slows a
-    single-threaded turn (it slowed the bare loop by up to 30 %).
+    vs 1 env: `repeats` rounds in which, per frequency, each `num_envs` runs one whole
+    episode, then its substeps alone do (`_time_rollouts`); `speedup` and
+    `physics_speedup` are medians over rounds of substeps/s against the first
+    `num_envs`' within the round. Whole episodes here, not turns per step, as the thread
+    pool's work right before slows a single-threaded turn (it slowed the bare loop by up
+    to 30 %).
     """
-    rows = []
+    cells = []  # per (freq, num_envs): the env, another for its substeps alone, the action
     for hz in freqs:
-        steps = int(round(seconds * hz))
-        envs, actions = [], []
         for n in num_envs:
             env = make_env("monoped", "mc", "nominal", freq=hz, num_envs=n, seed=0)
             physics = make_env("monoped", "mc", "nominal", freq=hz, num_envs=n, seed=0)
-            action = _standing_action(env)
-            envs.append(env)
-            actions.append(action)
-            _interleaved_round(env, action, physics, steps)  # untimed: first-call paths
-            spent = np.array([_interleaved_round(env, action, physics, steps) for _ in range(repeats)])
-            substeps = steps * env.base_env.n_step  # of one env (the bare loop is one)
-            ratio = n * spent[:, 0] / spent[:, 1]  # [round]: env / bare, in substeps/s
-            physics_ratio = n * spent[:, 0] / spent[:, 2]
-            rows.append(
-                {
-                    "freq": hz,
-                    "num_envs": n,
-                    "threads": env.base_env.batch.nthread,
-                    "bare_sps": substeps / spent[:, 0].min(),
-                    "env_sps": n * substeps / spent[:, 1].min(),
-                    "ratio": float(np.median(ratio)),
-                    "ratio_low": float(ratio.min()),
-                    "ratio_high": float(ratio.max()),
-                    "physics_ratio": float(np.median(physics_ratio)),
-                }
-            )
-        n = np.array(num_envs, dtype=float)
-        episodes = np.array(
-            [[_time_env(env, a, steps) for env, a in zip(envs, actions)] + [_time_rollouts(env, steps) for env in envs]
-             for _ in range(repeats)]
-        )  # [round, env then rollouts alone] seconds
-        env_sps, alone_sps = n / episodes[:, : len(n)], n / episodes[:, len(n) :]  # [round, num_envs]: ∝ substeps/s
-        speedup = np.median(env_sps / env_sps[:, :1], axis=0)
-        physics_speedup = np.median(alone_sps / alone_sps[:, :1], axis=0)
-        for row, s_env, s_alone in zip(rows[-len(n) :], speedup, physics_speedup):
-            row["speedup"], row["physics_speedup"] = float(s_env), float(s_alone)
+            cells.append((hz, n, env, physics, _standing_action(env), int(round(seconds * hz))))
+    for hz, n, env, physics, action, steps in cells:  # untimed: first-call paths
+        _interleaved_round(env, action, physics, steps)
+    spent = np.zeros((repeats, len(cells), 3))  # [round, cell, (bare, env, substeps alone)] seconds
+    episodes = np.zeros((repeats, len(cells), 2))  # [round, cell, (env, substeps alone)] seconds
+    for r in range(repeats):
+        for c, (hz, n, env, physics, action, steps) in enumerate(cells):
+            spent[r, c] = _interleaved_round(env, action, physics, steps)
+    for r in range(repeats):
+        for c, (hz, n, env, physics, action, steps) in enumerate(cells):
+            episodes[r, c] = _time_env(env, action, steps), _time_rollouts(env, steps)
+
+    rows = []
+    for c, (hz, n, env, physics, action, steps) in enumerate(cells):
+        bare, ours, alone = spent[:, c].T  # [round] each
+        substeps = steps * env.base_env.n_step  # of one env (the bare loop is one)
+        ratio = n * bare / ours  # [round]: env / bare, in substeps/s
+        first = next(i for i, cell in enumerate(cells) if cell[0] == hz)  # this freq's first num_envs
+        rate = (n / episodes[:, c]) / (cells[first][1] / episodes[:, first])  # [round, (env, alone)], ∝ substeps/s
+        rows.append(
+            {
+                "freq": hz,
+                "num_envs": n,
+                "threads": env.base_env.batch.nthread,
+                "bare_sps": substeps / bare.min(),
+                "env_sps": n * substeps / ours.min(),
+                "ratio": float(np.median(ratio)),
+                "ratio_low": float(ratio.min()),
+                "ratio_high": float(ratio.max()),
+                "physics_ratio": float(np.median(n * bare / alone)),
+                "speedup": float(np.median(rate[:, 0])),
+                "physics_speedup": float(np.median(rate[:, 1])),
+            }
+        )
     return rows
 
 
