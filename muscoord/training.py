@@ -23,6 +23,7 @@ import json
 import logging
 import os
 import random
+import sys
 import time
 import zlib
 from pathlib import Path
@@ -48,6 +49,9 @@ CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.csv"
 RESULTS = "results.json"
 CONFIG = "config.yaml"
+# Seconds between progress-bar redraws: on a terminal, and into a log file (a Slurm job's
+# output, a pipe), where each redraw is kept, so a 45-minute run writes ~45 of them.
+PROGRESS_SECONDS_TTY, PROGRESS_SECONDS_LOG = 1.0, 60.0
 
 # Keys a run may change on resume: they do not change what is learnt.
 RESUMABLE_KEYS = ("resume", "progress", "device", "logger", "eval.final_episodes", "eval.final_stochastic", "hydra",
@@ -372,8 +376,9 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict:
     next_ckpt = (frames // cfg.checkpoint.interval + 1) * cfg.checkpoint.interval
     last_ckpt_frames = frames if ckpt_path.exists() else None
     start = time.perf_counter() - wall_offset
+    interval = PROGRESS_SECONDS_TTY if sys.stderr.isatty() else PROGRESS_SECONDS_LOG
     bar = tqdm(total=total, initial=frames, disable=not cfg.progress, unit="frame",
-               desc=str(cfg.run_name), dynamic_ncols=True, mininterval=1.0)
+               desc=str(cfg.run_name), dynamic_ncols=True, mininterval=interval)
     latest_eval = float("nan")
 
     def checkpoint():
@@ -447,8 +452,8 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict:
         if frames >= next_ckpt or frames >= total:
             checkpoint()
             next_ckpt += cfg.checkpoint.interval
-        bar.update(n)
-        bar.set_postfix(fps=f"{row['fps']:.0f}", eval_return=f"{latest_eval:.1f}")
+        bar.set_postfix(fps=f"{row['fps']:.0f}", eval_return=f"{latest_eval:.1f}", refresh=False)
+        bar.update(n)  # redraws at most every `interval` seconds
     bar.close()
     if collector is not None:
         collector.shutdown()

@@ -263,3 +263,14 @@ def test_old_run_folder_names_the_task_keys_it_lacked(tmp_path, caplog):
         loaded, _, _ = training.load_policy(tmp_path)
     assert f"task.qvel_clip={clip!r}" in caplog.text and "task.healthy.z=" in caplog.text
     assert float(loaded.task.qvel_clip) == clip and list(loaded.task.healthy.z) == z
+
+
+def test_progress_bar_into_a_log_redraws_rarely(tmp_path, capsys):
+    """Into a file or pipe (a Slurm log; pytest's capture is one) every redraw is kept:
+    the bar redraws at most once a minute there, not once per collected batch."""
+    cfg = cfg_of(*[o for o in TINY if o != "progress=false"], "progress=true", "total_frames=600",
+                 "eval.interval=600", "eval.final_stochastic=false")
+    training.run_training(cfg, tmp_path / "run")
+    err = capsys.readouterr().err
+    draws = err.count("frame/s")  # each redraw shows the rate ("?frame/s" before there is one)
+    assert 1 <= draws <= 3, err  # opened and closed; 600 frames are 12 batches of 50
