@@ -141,6 +141,17 @@ def _interleaved_round(env, action, physics, control_steps: int) -> np.ndarray:
     return spent
 
 
+class _Cell:
+    """One row of `env_benchmark`: at `freq` Hz, an env of `num_envs`, another of the same
+    size for its substeps alone, the standing action, and the control steps of an episode."""
+
+    def __init__(self, freq: int, num_envs: int, steps: int):
+        self.freq, self.num_envs, self.steps = freq, num_envs, steps
+        self.env = make_env("monoped", "mc", "nominal", freq=freq, num_envs=num_envs, seed=0)
+        self.physics = make_env("monoped", "mc", "nominal", freq=freq, num_envs=num_envs, seed=0)
+        self.action = _standing_action(self.env)
+
+
 def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 11, seconds: float = 20.0):
     """Rows of {freq, num_envs, threads, bare_sps, env_sps, ratio, ratio_low, ratio_high,
     physics_ratio, speedup, physics_speedup}, one per frequency and `num_envs`.
@@ -161,35 +172,33 @@ def env_benchmark(freqs=(3, 20), num_envs=(1, 8), repeats: int = 11, seconds: fl
     pool's work right before slows a single-threaded turn (it slowed the bare loop by up
     to 30 %).
     """
-    cells = []  # per (freq, num_envs): the env, another for its substeps alone, the action
-    for hz in freqs:
-        for n in num_envs:
-            env = make_env("monoped", "mc", "nominal", freq=hz, num_envs=n, seed=0)
-            physics = make_env("monoped", "mc", "nominal", freq=hz, num_envs=n, seed=0)
-            cells.append((hz, n, env, physics, _standing_action(env), int(round(seconds * hz))))
-    for hz, n, env, physics, action, steps in cells:  # untimed: first-call paths
-        _interleaved_round(env, action, physics, steps)
+    cells = [_Cell(hz, n, steps=int(round(seconds * hz))) for hz in freqs for n in num_envs]
+    first = {}  # per frequency, the index of its first num_envs' cell: what "vs 1 env" divides by
+    for i, c in enumerate(cells):
+        first.setdefault(c.freq, i)
+    for c in cells:  # untimed: first-call paths
+        _interleaved_round(c.env, c.action, c.physics, c.steps)
     spent = np.zeros((repeats, len(cells), 3))  # [round, cell, (bare, env, substeps alone)] seconds
     episodes = np.zeros((repeats, len(cells), 2))  # [round, cell, (env, substeps alone)] seconds
     for r in range(repeats):
-        for c, (hz, n, env, physics, action, steps) in enumerate(cells):
-            spent[r, c] = _interleaved_round(env, action, physics, steps)
+        for i, c in enumerate(cells):
+            spent[r, i] = _interleaved_round(c.env, c.action, c.physics, c.steps)
     for r in range(repeats):
-        for c, (hz, n, env, physics, action, steps) in enumerate(cells):
-            episodes[r, c] = _time_env(env, action, steps), _time_rollouts(env, steps)
+        for i, c in enumerate(cells):
+            episodes[r, i] = _time_env(c.env, c.action, c.steps), _time_rollouts(c.env, c.steps)
 
     rows = []
-    for c, (hz, n, env, physics, action, steps) in enumerate(cells):
-        bare, ours, alone = spent[:, c].T  # [round] each
-        substeps = steps * env.base_env.n_step  # of one env (the bare loop is one)
+    for i, c in enumerate(cells):
+        bare, ours, alone = spent[:, i].T  # [round] each
+        substeps = c.steps * c.env.base_env.n_step  # of one env (the bare loop is one)
+        n, f = c.num_envs, first[c.freq]
         ratio = n * bare / ours  # [round]: env / bare, in substeps/s
-        first = next(i for i, cell in enumerate(cells) if cell[0] == hz)  # this freq's first num_envs
-        rate = (n / episodes[:, c]) / (cells[first][1] / episodes[:, first])  # [round, (env, alone)], ∝ substeps/s
+        rate = (n / episodes[:, i]) / (cells[f].num_envs / episodes[:, f])  # [round, (env, alone)], ∝ substeps/s
         rows.append(
             {
-                "freq": hz,
+                "freq": c.freq,
                 "num_envs": n,
-                "threads": env.base_env.batch.nthread,
+                "threads": c.env.base_env.batch.nthread,
                 "bare_sps": substeps / bare.min(),
                 "env_sps": n * substeps / ours.min(),
                 "ratio": float(np.median(ratio)),
