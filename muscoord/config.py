@@ -1,17 +1,32 @@
 """Where the Hydra config lives and how its groups are read outside Hydra.
 
-`conf/` (beside this package) is the single source of every number of the SPEC.
-`make_env` reads the same group files that `python -m runners.train` composes, so
-the Python API and the command line build the same env.
+`conf/` (the repository's top-level folder, built into the package `muscoord.conf`) is the
+single source of every number of the SPEC. `make_env` reads the same group files that
+`python -m runners.train` composes, so the Python API and the command line build the same env.
 """
 
 from __future__ import annotations
 
+from importlib.resources import files
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
+
+def _conf_dir() -> Path:
+    """The folder of the package `muscoord.conf`, found through importlib.resources.
+
+    pyproject.toml maps it to the top-level conf/: an editable install gives the checkout's
+    conf/, a wheel or `pip install .` gives site-packages/muscoord/conf/. Hydra needs a real
+    folder; a zipped install (zipimport) has none, so this returns the path inside the zip,
+    which does not exist: `group_options` then says so and Hydra reports a missing primary
+    config directory. Install muscoord unzipped (`pip install .` always does).
+    """
+    conf = files("muscoord.conf")
+    return conf.resolve() if isinstance(conf, Path) else Path(str(conf))
+
+
+CONF_DIR = _conf_dir()
 
 
 class ConfigError(ValueError):
@@ -20,6 +35,9 @@ class ConfigError(ValueError):
 
 def group_options(group: str) -> list[str]:
     """The names a config group accepts (its yaml files), sorted."""
+    if not CONF_DIR.is_dir():
+        raise ConfigError(f"config folder {CONF_DIR} is not a directory (a zipped install?); "
+                          "install muscoord unzipped: pip install .")
     folder = CONF_DIR / group
     if not folder.is_dir():
         raise ConfigError(f"no config group {group!r} under {CONF_DIR}")

@@ -1,0 +1,101 @@
+"""A built wheel carries conf/ and works outside the checkout (issue 13 item 8).
+
+Builds a wheel of the checkout into a temp dir (no network, no build isolation), installs
+it with --no-deps into a fresh venv that sees this environment's site-packages (torch,
+torchrl, mujoco ...), then from a temp working directory runs `make_env` for one step and
+`python -m runners.train --cfg job` in that venv, checking the venv's muscoord is the one
+imported and not the checkout's (the editable install's finder is visible there too).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import venv
+import zipfile
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+CONF_YAMLS = sorted(p.relative_to(REPO / "conf").as_posix() for p in (REPO / "conf").rglob("*.yaml"))
+
+
+def _clean_env() -> dict[str, str]:
+    """This environment without anything that points Python at the checkout."""
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
+    env["PYTHONDONTWRITEBYTECODE"] = "1"
+    env["WANDB_MODE"] = "disabled"
+    return env
+
+
+def _run(cmd, cwd, timeout=120) -> subprocess.CompletedProcess:
+    done = subprocess.run(cmd, cwd=cwd, env=_clean_env(), capture_output=True, text=True, timeout=timeout)
+    assert done.returncode == 0, f"{' '.join(map(str, cmd))} exited {done.returncode}:\n{done.stdout}\n{done.stderr}"
+    return done
+
+
+@pytest.fixture(scope="module")
+def wheel_venv(tmp_path_factory):
+    """(wheel path, venv python) with the checkout's wheel installed, no deps."""
+    tmp = tmp_path_factory.mktemp("packaging")
+    # Build from a copy of what the wheel is made of, so no build/ or *.egg-info lands in
+    # the checkout (setuptools writes both beside pyproject.toml).
+    src = tmp / "src"
+    src.mkdir()
+    shutil.copy2(REPO / "pyproject.toml", src)
+    for folder in ("muscoord", "runners", "conf"):
+        shutil.copytree(REPO / folder, src / folder, ignore=shutil.ignore_patterns("__pycache__"))
+    wheels = tmp / "wheels"
+    _run([sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "--no-build-isolation",
+          "--no-index", "-q", "-w", str(wheels)], cwd=tmp, timeout=180)
+    (wheel,) = wheels.glob("muscoord-*.whl")
+    env_dir = tmp / "venv"
+    venv.create(env_dir, system_site_packages=True, with_pip=False)
+    python = env_dir / "bin" / "python"
+    # The outer pip installs into the venv's prefix: --ignore-installed so the editable
+    # muscoord of this environment is neither taken as satisfying it nor uninstalled.
+    _run([python, "-m", "pip", "install", "--no-deps", "--no-index", "--ignore-installed", "-q", str(wheel)],
+         cwd=tmp, timeout=180)
+    return wheel, python, env_dir
+
+
+def test_wheel_holds_every_conf_yaml(wheel_venv):
+    wheel, _, _ = wheel_venv
+    names = set(zipfile.ZipFile(wheel).namelist())
+    missing = [y for y in CONF_YAMLS if f"muscoord/conf/{y}" not in names]
+    assert not missing, f"wheel {wheel.name} lacks conf files: {missing}"
+    assert "conf/config.yaml" not in names, "conf/ must ship inside the muscoord package, not as a top-level folder"
+    assert {"hydra/launcher/joblib.yaml", "experiment/smoke_grid.yaml", "config.yaml"} <= set(CONF_YAMLS)
+    # pyproject.toml lists the packages by hand: a new subpackage must be added there.
+    sources = sorted(p.relative_to(REPO).as_posix() for folder in ("muscoord", "runners")
+                     for p in (REPO / folder).rglob("*") if p.suffix in (".py", ".xml"))
+    unlisted = [s for s in sources if s not in names]
+    assert not unlisted, f"wheel lacks {unlisted}: add their package to [tool.setuptools] packages in pyproject.toml"
+
+
+def test_installed_wheel_runs_outside_checkout(wheel_venv, tmp_path):
+    _, python, env_dir = wheel_venv
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    probe = (
+        "import muscoord, runners, muscoord.config as c\n"
+        "from muscoord import make_env\n"
+        "env = make_env('monoped', 'mc', 'nominal', freq=20)\n"
+        "td = env.rand_step(env.reset())\n"
+        "assert td['next', 'observation'].isfinite().all()\n"
+        "print(muscoord.__file__); print(runners.__file__); print(c.CONF_DIR)\n"
+    )
+    lines = _run([python, "-c", probe], cwd=work).stdout.strip().splitlines()[-3:]
+    venv_root = env_dir.resolve()
+    for shown in lines:
+        path = Path(shown).resolve()
+        assert path.is_relative_to(venv_root), f"{shown} is not inside the venv {venv_root} (the checkout leaked in)"
+        assert not path.is_relative_to(REPO), f"{shown} comes from the checkout"
+    assert Path(lines[2]).name == "conf" and (Path(lines[2]) / "task" / "monoped.yaml").is_file()
+
+    job = _run([python, "-m", "runners.train", "--cfg", "job"], cwd=work).stdout
+    assert "task:" in job and "controller:" in job and "algo:" in job, job
+    assert not (work / "outputs").exists(), "--cfg job must compose only, writing no run folder"
