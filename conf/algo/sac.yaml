@@ -19,3 +19,5 @@ num_threads: null           # torch intra-op threads; null: runners.train divide
 compile: false              # torch.compile the loss (needs fast_loss); slower on CPU, try it on CUDA
 compile_mode: null          # torch.compile mode: null (default) | reduce-overhead | max-autotune
 cudagraphs: false           # CUDA only: capture the whole update in a CUDA graph (TorchRL CudaGraphModule)
+precision: fp32             # fp32 | bf16: the packed learner's matmuls under autocast in bfloat16 (weights, Adam state
+                            # and losses stay fp32); muscoord/packed_sac.py
