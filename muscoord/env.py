@@ -39,6 +39,7 @@ from __future__ import annotations
 import copy
 import math
 import os
+from collections.abc import Sequence
 
 import mujoco
 import numpy as np
@@ -60,6 +61,13 @@ BIPED_TERMS = ("healthy", "forward", "ctrl_left", "ctrl_right", "cross", "ground
 # wrapper each: the step calls them directly (axis first; None for the whole array).
 _sum, _min = np.add.reduce, np.minimum.reduce
 _any, _all = np.logical_or.reduce, np.logical_and.reduce
+
+
+def _seed_value(value, what: str) -> int:
+    """An integer seed >= 0 as int, or ConfigError naming the value."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ConfigError(f"{what} must be an integer >= 0 (or a list of them, one per env), got {value!r}")
+    return int(value)
 
 
 def divisors(n: int) -> list[int]:
@@ -87,8 +95,10 @@ class LeggedEnv(EnvBase):
         task: a task config (conf/task/*.yaml).
         control_hz: ν_c, a divisor of task.sim_hz (600).
         num_envs: batch size (>= 1).
-        seed: episode e of env i draws terrain and initial noise from
-            `np.random.default_rng([seed, i, e])`.
+        seed: an int, or a list of num_envs ints (one seed per env: packed runs). With
+            an int, episode e of env i draws terrain and initial noise from
+            `np.random.default_rng([seed, i, e])`; with a list, from
+            `default_rng([seed[i], 0, e])`, what env 0 of a 1-env env of seed[i] draws.
         flat: flat ground instead of the uneven height field.
         record_substeps: also emit the per-substep trace.
         num_threads: threads for the substeps (default: min(num_envs, CPUs)).
@@ -101,7 +111,7 @@ class LeggedEnv(EnvBase):
         *,
         control_hz: int,
         num_envs: int = 1,
-        seed: int = 0,
+        seed: int | list[int] = 0,
         flat: bool = False,
         record_substeps: bool = False,
         num_threads: int | None = None,
@@ -150,10 +160,11 @@ class LeggedEnv(EnvBase):
         self._command_shape = torch.Size([num_envs, self.n_joints + self.n_pairs])
         self._on_cpu = self.device is None or self.device.type == "cpu"
 
-        self._seed = int(seed)
         self._episode = np.zeros(num_envs, dtype=np.int64)
+        self._set_seed(seed)  # also sets _streams
         self._steps = np.zeros(num_envs, dtype=np.int64)
-        self._foot_order = np.zeros(num_envs)
+        self._foot_order = np.zeros(num_envs)  # hysteretic order of the shank tips: +1 left ahead, -1 right, 0 none yet
+        self.cross_margin = float(task.cross_margin) if self.is_biped else None  # δ of r_cross, m
         muscles = task.muscles
         self.c_kd = float(muscles.c_kd)
         self.k_limit = max(float(muscles.k_max), float(muscles.fixed_k_max))
@@ -243,25 +254,53 @@ class LeggedEnv(EnvBase):
     def _tensor(self, array, dtype=torch.float32) -> torch.Tensor:
         return torch.as_tensor(np.ascontiguousarray(array), dtype=dtype).to(self.device)
 
-    def _foot_x_order(self, ids=None) -> np.ndarray:
-        """sign(x_left_tip - x_right_tip) at the current state of envs `ids` (None: all)."""
+    def _tip_separation(self, ids=None) -> np.ndarray:
+        """d = x_left_tip - x_right_tip (m) of the shank tips at the current state of envs `ids` (None: all)."""
         self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_POS)
         xpos = self._site_xpos if ids is None else self._site_xpos[ids]
         tips = xpos[:, list(self.body.tip_sites), 0]
-        return np.sign(tips[:, 0] - tips[:, 1])
+        return tips[:, 0] - tips[:, 1]
+
+    def _hysteretic_order(self, d: np.ndarray, order: np.ndarray) -> np.ndarray:
+        """The fore-aft order of the feet after a separation d [B] (m), from the last order [B].
+
+        +1 (left ahead) once d > δ, -1 (right ahead) once d < -δ, else the last order,
+        δ = task.cross_margin (SPEC §6). 0 means no order yet: a reset with |d| <= δ
+        (legs together) has none, and the first order taken after it is not a flip.
+        """
+        margin = self.cross_margin
+        return np.where(d > margin, 1.0, np.where(d < -margin, -1.0, order))
 
     # ------------------------------------------------------------------ reset
-    def _set_seed(self, seed: int | None) -> None:
-        if seed is not None:
-            self._seed = int(seed)
-            self._episode[:] = 0
+    def _set_seed(self, seed: int | list[int] | None) -> None:
+        """Set the episode streams (see the class docstring) and restart every episode count."""
+        if seed is None:
+            return
+        n = self.num_envs
+        if isinstance(seed, (Sequence, np.ndarray)) and not isinstance(seed, str):  # one per env
+            seeds = [_seed_value(s, "seed") for s in seed]
+            if len(seeds) != n:
+                raise ConfigError(f"seed list {list(seed)!r} has {len(seeds)} seeds for {n} envs; give one per env or one int")
+            self._streams = [(s, 0) for s in seeds]  # env i: default_rng([seeds[i], 0, e])
+        else:
+            s = _seed_value(seed, "seed")
+            self._streams = [(s, i) for i in range(n)]  # env i: default_rng([seed, i, e])
+        self._episode[:] = 0
+
+    def set_seed(self, seed: int | list[int] | None = None, static_seed: bool = False):
+        """EnvBase.set_seed, also for a list of per-env seeds (returned as given)."""
+        if seed is not None and not isinstance(seed, (int, np.integer)):
+            self._set_seed(seed)
+            return seed
+        return super().set_seed(seed, static_seed=static_seed)
 
     def _new_episode(self, ids: np.ndarray) -> None:
         task, model = self.task, self.body.model
         self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE.value)
         noise = float(task.init_noise)
         for i in ids:
-            rng = np.random.default_rng([self._seed, int(i), int(self._episode[i])])
+            seed, stream = self._streams[i]
+            rng = np.random.default_rng([seed, stream, int(self._episode[i])])
             self._episode[i] += 1
             if self.body.terrain_samples:
                 max_h = float(task.terrain.max_height)
@@ -270,8 +309,8 @@ class LeggedEnv(EnvBase):
             self._qpos[i] = model.qpos0 + rng.uniform(-noise, noise, model.nq)
             self._qvel[i] = rng.uniform(-noise, noise, model.nv)
         self._steps[ids] = 0
-        if self.is_biped:
-            self._foot_order[ids] = self._foot_x_order(ids)
+        if self.is_biped:  # the order at reset is the first reference (0 with the legs within δ)
+            self._foot_order[ids] = self._hysteretic_order(self._tip_separation(ids), np.zeros(len(ids)))
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         B = self.num_envs
@@ -362,10 +401,11 @@ class LeggedEnv(EnvBase):
         torque_sq = _sum(np.square(torque), 1)  # [B, nj]: Σ_substeps τ²
         for row, idx in enumerate(self.legs.values(), start=2):
             np.multiply(_sum(torque_sq[:, idx], -1), -w["ctrl_weight"] / n, out=out[row])
-        order = self._foot_x_order()
-        swapped = (order != 0) & (self._foot_order != 0) & (order != self._foot_order)
-        self._foot_order[:] = np.where(order != 0, order, self._foot_order)
-        out[4] = w["cross_weight"] * self.control_hz * swapped
+        last = self._foot_order
+        order = self._hysteretic_order(self._tip_separation(), last)
+        flipped = (last != 0) & (order != last)
+        last[:] = order
+        np.multiply(flipped, w["cross_weight"] * self.control_hz, out=out[4])
         airborne = ~_any(trace[:, :, s["ground"]] > 0, -1)  # [B, N]: both shanks off the ground
         np.multiply(_sum(airborne, -1), -w["ground_weight"] / n, out=out[5])
 

@@ -64,13 +64,14 @@ def build_env(
     cfg: DictConfig,
     *,
     num_envs: int = 1,
-    seed: int = 0,
+    seed: int | list[int] = 0,
     terrain: str | None = None,
     record_substeps: bool = False,
     device: str = "cpu",
 ) -> ComposedEnv:
     """The env of `cfg` (with cfg.task, cfg.controller, cfg.obs, cfg.freq).
 
+    seed: an int, or one int per env (see `LeggedEnv`).
     terrain: "uneven" | "flat", or None for the task config's `terrain.flat`.
     Keys of the returned env: `observation`, `action` (normalized, [num_envs, d_a]),
     `("next", "reward")`, `done`, `terminated`, `truncated`,
@@ -138,7 +139,7 @@ def make_env(
     freq: int = 5,
     *,
     num_envs: int = 1,
-    seed: int = 0,
+    seed: int | list[int] = 0,
     terrain: str = "uneven",
     record_substeps: bool = False,
     device: str = "cpu",

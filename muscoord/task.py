@@ -69,6 +69,8 @@ def validate_task(task) -> None:
                 "target_velocity", "qvel_clip", "muscles.k_max", "muscles.c_kd", "muscles.fixed_k_max"):
         _positive(task, key)
     _non_negative(task, "init_noise")
+    if task.get("name") == "biped" or "cross_margin" in task:
+        _non_negative(task, "cross_margin")  # δ of r_cross's hysteresis, m
     _number(task, "terrain.x_min")
     for key in task.reward:
         _non_negative(task, f"reward.{key}")

@@ -109,3 +109,19 @@ def test_flat_is_task_configuration():
     env = build_env(cfg)
     assert env.base_env.models[0].geom("ground").type == mujoco.mjtGeom.mjGEOM_PLANE
     assert build_env(cfg, terrain="uneven").base_env.models[0].nhfield == 1
+
+
+@pytest.mark.parametrize("value,words", [(-0.01, ["task.cross_margin", "-0.01", ">= 0"]),
+                                         ("wide", ["task.cross_margin", "'wide'", "number"]),
+                                         (None, ["task.cross_margin", "missing"])])
+def test_invalid_cross_margin_is_named(value, words):
+    cfg = env_config("biped")
+    if value is None:
+        del cfg.task["cross_margin"]
+    else:
+        cfg.task.cross_margin = value
+    with pytest.raises(ConfigError) as err:
+        build_env(cfg)
+    for word in words:
+        assert word in str(err.value), str(err.value)
+    assert env_config("biped").task.cross_margin == 0.05   # the SPEC §6 default, m

@@ -44,3 +44,6 @@ reward:
   ctrl_weight: 2.0e-6        # per leg: r_ctrl^l, r_ctrl^r
   cross_weight: 0.02         # r_cross = w ν_c when the feet's fore-aft order swaps
   ground_weight: 0.5         # r_grd = -w fraction of substeps with both shanks airborne
+# m: δ of r_cross's hysteresis on d = x_left - x_right of the shank tips: the order becomes
+# "left ahead" only when d > δ, "right ahead" only when d < -δ, else keeps its last value
+cross_margin: 0.05
