@@ -76,3 +76,17 @@ def test_direct_step_equals_torchrl_step(task, obs):
     assert set(runs[0].keys(True, True)) == set(runs[1].keys(True, True))
     for key in runs[1].keys(True, True):
         torch.testing.assert_close(runs[0][key], runs[1][key], rtol=0, atol=0, msg=str(key))
+
+
+def test_output_keys_and_the_command_the_base_env_got():
+    """README: the output holds `state` (s_t) but no `command`; the controller's decode gives it."""
+    env = make_env("monoped", "mc", "nominal", freq=20, num_envs=2, seed=0)
+    got = []
+    step = env.base_env._step
+    env.base_env._step = lambda td: got.append(td["command"].clone()) or step(td)
+    out = env.rollout(3, _random_policy(8, seed=1))
+    keys = set(out.keys(True, True))
+    assert "command" not in keys and ("next", "command") not in keys
+    assert "state" in keys and ("next", "state") in keys
+    theta_eq, k = env.transform[0].decode(out["action"])
+    torch.testing.assert_close(torch.cat([theta_eq, k], -1), torch.stack(got, 1), rtol=1e-6, atol=1e-5)

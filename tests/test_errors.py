@@ -86,3 +86,29 @@ def test_unstable_simulation_ends_only_its_episode(theta_eq):
     td["command"][:, 3:6] = 300.0
     nxt = env.step(td)["next"]
     assert not nxt["unstable"].any()
+
+
+@pytest.mark.parametrize("dtype", [torch.int64, torch.int32, torch.float64, torch.float16])
+def test_action_of_another_real_dtype_is_cast(dtype):
+    """An int or float64 action acts as the same float32 action: same physics, observation, last action."""
+    envs = [make_env("monoped", "mc", "delayed", freq=20, num_envs=2, seed=3) for _ in range(2)]
+    tds = [env.reset() for env in envs]
+    g = torch.Generator().manual_seed(0)
+    for _ in range(5):
+        values = torch.randint(-1, 2, (2, 8), generator=g)   # -1, 0, 1: exact in every dtype
+        tds[0]["action"] = values.to(dtype)
+        tds[1]["action"] = values.to(torch.float32)
+        outs = [env.step(td) for env, td in zip(envs, tds)]
+        assert outs[0]["action"].dtype == torch.float32
+        for key in outs[1].keys(True, True):
+            torch.testing.assert_close(outs[0][key], outs[1][key], rtol=0, atol=0, msg=str(key))
+        tds = [out["next"] for out in outs]
+
+
+@pytest.mark.parametrize("dtype", [torch.bool, torch.complex64])
+def test_action_of_bool_or_complex_dtype_is_refused(dtype):
+    env = make_env("monoped", "mc", "nominal", freq=20, num_envs=1)
+    td = env.reset()
+    td["action"] = torch.zeros(1, 8, dtype=dtype)
+    with pytest.raises(ValueError, match=rf"action of dtype {dtype}; expected real numbers"):
+        env.step(td)
