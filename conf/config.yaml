@@ -25,7 +25,7 @@ eval:
   episodes: 10              # deterministic episodes per periodic evaluation (batched)
   final_episodes: 100       # episodes of the final evaluation (SPEC §8)
   final_stochastic: true    # also evaluate the stochastic policy on the same terrains (noise robustness)
-  seed_offset: 1000000      # eval terrain seeds: seed + offset, never a training episode's
+  seed_offset: 1000000      # eval terrain seeds: offset + 4 seed + 0..3 (muscoord.evaluation.eval_seeds); seeds stay below it
 
 checkpoint:
   interval: 5000            # frames between atomic checkpoints

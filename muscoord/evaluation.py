@@ -1,19 +1,48 @@
-"""Evaluate a policy on batched episodes (SPEC §8).
+"""Evaluate a policy on batched episodes (SPEC §8), and the terrain seeds evaluations use.
 
 Success = reaching the 20 s limit without a fall; normalized return = return / U with
-U = 40 ν_c (2 per control step, perfect tracking every step of 20 s).
+U = (1 + ẋ_d) · T · ν_c (perfect tracking every control step of a T-second episode:
+r_hlty + r_for = 1 + ẋ_d per step; 40 ν_c at ẋ_d = 1 m/s, T = 20 s).
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from muscoord.config import ConfigError
 
-def upper_bound(control_hz: int, episode_seconds: float = 20.0, best_step: float = 2.0) -> float:
-    """U = best step reward x steps per episode = 40 ν_c for 20 s episodes."""
-    return best_step * episode_seconds * control_hz
+
+def upper_bound(control_hz: int, episode_seconds: float, target_velocity: float) -> float:
+    """U = best step reward (r_hlty + ẋ_d = 1 + ẋ_d, ẋ_d in m/s) x steps per episode (T ν_c)."""
+    return (1.0 + target_velocity) * episode_seconds * control_hz
+
+
+class EvalSeeds(NamedTuple):
+    """The terrain seeds of one run's evaluations (each a `LeggedEnv` seed)."""
+
+    periodic: int   # the evaluations during training (the same terrains every time)
+    final: int      # the final evaluation of results.json
+    evaluate: int   # runners.evaluate's default
+    analyze: int    # runners.analyze's default
+
+
+def eval_seeds(seed: int, offset: int) -> EvalSeeds:
+    """offset + 4 seed + (0, 1, 2, 3): distinct for every run seed in [0, offset) and from every
+    training seed, which must be below `offset` (eval.seed_offset); ConfigError otherwise."""
+    for name, value in (("seed", seed), ("eval.seed_offset", offset)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+            raise ConfigError(f"{name} must be an integer >= 0, got {value!r}")
+    if seed >= offset:
+        raise ConfigError(
+            f"seed {seed} is not below eval.seed_offset = {offset}: its training terrains could be another "
+            f"run's evaluation terrains (seeds offset + 4 seed + 0..3); use a seed < {offset} or raise eval.seed_offset"
+        )
+    base = int(offset) + len(EvalSeeds._fields) * int(seed)
+    return EvalSeeds(*(base + k for k in range(len(EvalSeeds._fields))))
 
 
 def scalars(result: dict) -> dict:
@@ -31,7 +60,7 @@ def evaluate(policy, env, episodes: int, deterministic: bool = True) -> dict:
     """
     base = env.base_env
     n_env, max_steps = base.num_envs, base.max_steps
-    bound = upper_bound(base.control_hz, float(base.task.episode_seconds))
+    bound = upper_bound(base.control_hz, float(base.task.episode_seconds), float(base.task.target_velocity))
     returns, successes, speeds, lengths = [], [], [], []
     unstable = 0  # episodes ended by an unstable simulation (counted as falls)
     term_sums = {t: [] for t in base.term_names}

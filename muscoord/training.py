@@ -39,7 +39,7 @@ from tqdm.auto import tqdm
 
 from muscoord.agent import make_sac, sac_update
 from muscoord.config import ConfigError, check_choice, load_group
-from muscoord.evaluation import evaluate, scalars, upper_bound
+from muscoord.evaluation import eval_seeds, evaluate, scalars, upper_bound
 from muscoord.make import build_env
 from muscoord.mirror import mirror_indices, mirror_transition
 
@@ -340,7 +340,7 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict:
     if base.is_biped:
         mirror = mirror_indices(cfg.task, controller.kind, str(cfg.obs.name))
 
-    bound = upper_bound(base.control_hz, float(cfg.task.episode_seconds))
+    bound = upper_bound(base.control_hz, float(cfg.task.episode_seconds), float(cfg.task.target_velocity))
     body_mass = float(base.body.model.body_mass.sum())
     metrics = MetricsFile(run_dir / METRICS, metric_columns(terms))
     frames, wall_offset = 0, 0.0
@@ -371,7 +371,7 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict:
             device=device,
             auto_register_policy_transforms=False,  # the policy reads only "observation"
         )
-    eval_seed = int(cfg.seed) + int(cfg.eval.seed_offset)
+    eval_seed, final_seed = eval_seeds(int(cfg.seed), int(cfg.eval.seed_offset))[:2]  # periodic, final
     next_eval = (frames // cfg.eval.interval + 1) * cfg.eval.interval
     next_ckpt = (frames // cfg.checkpoint.interval + 1) * cfg.checkpoint.interval
     last_ckpt_frames = frames if ckpt_path.exists() else None
@@ -459,12 +459,12 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict:
         collector.shutdown()
 
     # --- final evaluation on fresh terrain
-    eval_env.set_seed(eval_seed + 1)
+    eval_env.set_seed(final_seed)
     final = evaluate(sac.policy, eval_env, int(cfg.eval.final_episodes))
     results = {**identity(cfg), "body_mass_kg": round(body_mass, 4),
                **scalars(final)}
     if cfg.eval.final_stochastic:  # the same terrains, sampled actions: robustness to action noise
-        eval_env.set_seed(eval_seed + 1)
+        eval_env.set_seed(final_seed)
         noisy = evaluate(sac.policy, eval_env, int(cfg.eval.final_episodes), deterministic=False)
         for key in ("success_rate", "normalized_return_mean", "normalized_return_std", "forward_speed_mean"):
             results[f"stochastic_{key}"] = noisy[key]

@@ -33,6 +33,7 @@ def main(argv=None) -> list[str]:
     import matplotlib.pyplot as plt
 
     from muscoord import analysis
+    from muscoord.evaluation import eval_seeds
     from muscoord.make import build_env
 
     out = Path(args.get("out", runs[0] / "analysis"))
@@ -41,7 +42,7 @@ def main(argv=None) -> list[str]:
     written = []
 
     def episode_seed(cfg) -> int:  # terrain no training or evaluation episode saw
-        return int(args.get("seed", int(cfg.seed) + int(cfg.eval.seed_offset) + 3))
+        return int(args.get("seed", eval_seeds(int(cfg.seed), int(cfg.eval.seed_offset)).analyze))
 
     flat = {}
     for run, cfg, policy, frames in loaded:

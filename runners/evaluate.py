@@ -3,20 +3,23 @@
 
 Loads <run dir>/config.yaml and checkpoint.pt, runs the deterministic policy (or the
 stochastic one with stochastic=true) for `episodes` episodes on fresh terrain drawn
-from `seed` (default: the run's seed + eval.seed_offset + 2, terrain no training or
-evaluation episode saw), and writes the fields of results.json to `out` (default
-<run dir>/evaluation.json). policy=random acts uniformly at random on the same
-terrain: the baseline of a policy that learnt nothing (default out:
-<run dir>/evaluation_random.json).
+from `seed` (default: the run's own evaluate seed, `muscoord.evaluation.eval_seeds`:
+terrain no training or evaluation episode of any run saw), and writes the fields of
+results.json to `out` (default <run dir>/evaluation.json). policy=random acts uniformly
+at random on the same terrain: the baseline of a policy that learnt nothing (default
+out: <run dir>/evaluation_random.json). Before running it checks that `out` can be
+written (a read-only run folder: pass out=<writable file>).
 """
 
 from __future__ import annotations
 
+import json
+import os
 import sys
 from pathlib import Path
 
 from muscoord.config import ConfigError
-from muscoord.evaluation import evaluate, scalars
+from muscoord.evaluation import eval_seeds, evaluate, scalars
 from muscoord.make import TERRAINS, build_env
 from muscoord.training import identity, load_policy, random_policy, write_json_atomic
 from runners._args import parse_key_values
@@ -25,6 +28,23 @@ USAGE = __doc__
 
 
 ALLOWED = ("run", "episodes", "terrain", "seed", "stochastic", "out", "device", "policy")
+
+
+def check_writable(path: Path) -> None:
+    """ConfigError unless a file can be created beside `path` (a probe file, removed at once).
+
+    A real write: as root, permission bits and os.access say yes where a read-only mount says no.
+    """
+    remedy = "pass out=<writable file>"
+    if path.is_dir():
+        raise ConfigError(f"cannot write {path}: it is a folder; {remedy}")
+    probe = path.parent / f".{path.name}.probe-{os.getpid()}"
+    try:
+        with open(probe, "x"):
+            pass
+        probe.unlink()
+    except OSError as err:
+        raise ConfigError(f"cannot write {path} ({err.strerror or err}); {remedy}") from None
 
 
 def main(argv=None) -> dict:
@@ -36,13 +56,16 @@ def main(argv=None) -> dict:
         terrain = args.get("terrain", "flat" if cfg.task.terrain.flat else "uneven")
         if terrain not in TERRAINS:
             raise ConfigError(f"unknown terrain {terrain!r}; allowed: {', '.join(TERRAINS)}")
-        seed = int(args.get("seed", int(cfg.seed) + int(cfg.eval.seed_offset) + 2))
+        seed = int(args.get("seed", eval_seeds(int(cfg.seed), int(cfg.eval.seed_offset)).evaluate))
         stochastic = str(args.get("stochastic", "false")).lower() in ("1", "true", "yes")
         if episodes < 1:
             raise ConfigError(f"episodes must be >= 1, got {episodes}")
         which = args.get("policy", "trained")
         if which not in ("trained", "random"):
             raise ConfigError(f"unknown policy {which!r}; allowed: trained, random")
+        default = "evaluation.json" if which == "trained" else "evaluation_random.json"
+        path = Path(args.get("out", run_dir / default))
+        check_writable(path)
     except (ConfigError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
@@ -54,9 +77,12 @@ def main(argv=None) -> dict:
     out = {**identity(cfg), **scalars(result),
            "trained_frames": frames, "terrain": terrain, "eval_seed": seed, "stochastic": stochastic,
            "policy": which}
-    default = "evaluation.json" if which == "trained" else "evaluation_random.json"
-    path = Path(args.get("out", run_dir / default))
-    write_json_atomic(out, path)
+    try:
+        write_json_atomic(out, path)
+    except (OSError, RuntimeError) as err:  # unwritable after all (full disk, ...): keep the result on stdout
+        print(json.dumps(out, indent=2))
+        print(f"error: {err}; the result above was not saved", file=sys.stderr)
+        sys.exit(2)
     print(f"{path}: success {100 * out['success_rate']:.0f}%, normalized return "
           f"{out['normalized_return_mean']:.3f} ± {out['normalized_return_std']:.3f} "
           f"over {out['episodes']} episodes")
