@@ -551,9 +551,12 @@ def frames_benchmark(frames: int = 200, repeats: int = 3, warmup: int = 1000, fr
 
 
 def train_benchmark(repeats: int = 3, updates: int = 100, frames: int = 200, threads=(1, 2)) -> dict:
-    """{"updates": update_benchmark rows, "frames": frames_benchmark row}."""
+    """{"updates": update_benchmark rows, "frames": frames_benchmark row,
+    "packed_updates": packed_update_benchmark rows, "packed_loop": packed_loop_benchmark rows}."""
     return {"updates": update_benchmark(threads=threads, updates=updates, repeats=repeats),
-            "frames": frames_benchmark(frames=frames, repeats=repeats)}
+            "frames": frames_benchmark(frames=frames, repeats=repeats),
+            "packed_updates": packed_update_benchmark(threads=threads, updates=updates, repeats=repeats),
+            "packed_loop": packed_loop_benchmark(threads=threads, frames=frames // 2, repeats=repeats)}
 
 
 def format_train_table(result) -> str:
@@ -589,4 +592,229 @@ def format_train_table(result) -> str:
         "",
         f"measured / (1/(env+update)) = {f['fps'] / f['ideal_fps']:.2f}",
     ]
+    if "packed_updates" in result:
+        lines += ["", format_packed_updates_table(result["packed_updates"])]
+    if "packed_loop" in result:
+        lines += ["", format_packed_loop_table(result["packed_loop"])]
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------- packed
+# The packed learner (muscoord/packed_sac.py, issue 12): K SAC learners in one process,
+# their layers stacked as batched matmuls, in fp32 or bf16 autocast.
+#
+# (c) learner-updates/s: per round, at each thread count, stable-baselines3's `SAC.train`
+#     and a `PackedSAC` of K in {1, 5} x {fp32, bf16}, each sampling its batches from its
+#     own replay (PackedReplay, 10k random rows per member), one after the other: the
+#     ratios to SB3 are taken within a round (the VM's drift lands on all alike), then the
+#     median over rounds; updates/s per learner = K x updates/s of the pack.
+# (d) the packed training loop at 5 Hz: one `LeggedEnv` of num_envs = K (monoped MC
+#     nominal), each step: act (stochastic), env step (and reset of the envs done),
+#     PackedReplay.extend, one update of every member from PackedReplay.sample, after a
+#     uniform-random warm-up. wall ms per learner-frame = wall ms per step / K; core-ms per
+#     learner-frame = wall ms x cores used / K, cores used = max(torch threads, the env's
+#     mujoco threads). All (K, precision, threads) take turns, `frames` steps each per round;
+#     the best round of each is kept.
+
+PACKED_SIZES = (1, 5)
+PACKED_PRECISIONS = ("fp32", "bf16")
+PACKED_FIELDS = ("observation", "action", "reward", "next_observation", "terminated")
+# The goals of issue 12: a pack of 5 learners, per learner, at least this many times SB3's
+# updates/s, and at most this many core-ms per learner-frame in the 5 Hz loop.
+PACKED_UPDATES_GOAL = (5, 3.0)  # (K, x SB3)
+PACKED_FRAME_GOAL = (5, 8.0)  # (K, core-ms per learner-frame)
+
+
+def _packed_learner(algo, K: int, precision: str, obs_dim: int, action_dim: int, fill: int, capacity: int):
+    """A PackedSAC of seeds 0..K-1 and its PackedReplay, each member's replay holding `fill`
+    random transitions (the same as the other contenders')."""
+    from muscoord.packed_sac import PackedReplay, PackedSAC
+
+    seeds = list(range(K))
+    sac = PackedSAC(algo, seeds=seeds, obs_dim=obs_dim, action_dim=action_dim, gamma=float(algo.gamma),
+                    device="cpu", precision=precision)
+    shapes = {"observation": (obs_dim,), "action": (action_dim,), "reward": (1,),
+              "next_observation": (obs_dim,), "terminated": (1,)}
+    replay = PackedReplay(capacity, seeds=seeds, fields=shapes)
+    if fill:
+        data = _random_transitions(fill, obs_dim, action_dim)
+        rows = {"observation": data["observation"], "action": data["action"], "reward": data["next", "reward"],
+                "next_observation": data["next", "observation"], "terminated": data["next", "terminated"].float()}
+        replay.extend({k: v.expand(K, *v.shape) for k, v in rows.items()})
+    return sac, replay
+
+
+def packed_update_benchmark(threads=(1, 2), sizes=PACKED_SIZES, precisions=PACKED_PRECISIONS, updates: int = 100,
+                            repeats: int = 3, fill: int = 10_000, **algo_overrides):
+    """Rows of {threads, contender ("sb3" or "K=<k> <precision>"), K, precision, per_learner
+    (best round's learner-updates/s), vs_sb3, vs_sb3_low, vs_sb3_high (median, smallest,
+    largest over rounds of per_learner / SB3's in the same round; None without SB3)}."""
+    obs_dim, action_dim = 11, 8
+    algo = _algo_config(**algo_overrides)
+    batch = int(algo.batch_size)
+    saved = torch.get_num_threads()
+    rows = []
+    try:
+        for t in threads:
+            torch.set_num_threads(t)
+            contenders = {}  # name -> (run(n), K, precision)
+            sb3 = _sb3_learner(algo, obs_dim, action_dim, fill)
+            if sb3 is not None:
+                contenders["sb3"] = (lambda n, m=sb3: m.train(gradient_steps=n, batch_size=batch), 1, None)
+            for K in sizes:
+                for precision in precisions:
+                    sac, replay = _packed_learner(algo, K, precision, obs_dim, action_dim, fill, capacity=fill)
+
+                    def run(n, sac=sac, replay=replay):
+                        for _ in range(n):
+                            out = sac.update(replay.sample(batch))
+                        float(out["loss_qvalue"][0])
+
+                    contenders[f"K={K} {precision}"] = (run, K, precision)
+            for run, _, _ in contenders.values():
+                run(5)  # warm-up: lazy allocations, first-call paths
+            rates = {name: [] for name in contenders}  # learner-updates/s per round
+            for _ in range(repeats):
+                for name, (run, K, _) in contenders.items():
+                    rates[name].append(K * _updates_per_second(run, updates))
+            for name, (_, K, precision) in contenders.items():
+                r = np.asarray(rates[name])
+                vs = r / np.asarray(rates["sb3"]) if sb3 is not None else None
+                rows.append({"threads": t, "contender": name, "K": K, "precision": precision,
+                             "hidden": [int(h) for h in algo.hidden], "batch_size": batch, "per_learner": float(r.max()),
+                             "vs_sb3": float(np.median(vs)) if vs is not None else None,
+                             "vs_sb3_low": float(vs.min()) if vs is not None else None,
+                             "vs_sb3_high": float(vs.max()) if vs is not None else None})
+    finally:
+        torch.set_num_threads(saved)
+    return rows
+
+
+def packed_loop_benchmark(threads=(1, 2), sizes=PACKED_SIZES, precisions=PACKED_PRECISIONS, frames: int = 100,
+                          repeats: int = 3, warmup: int = 300, **algo_overrides):
+    """Rows of {K, precision, threads, cores, wall_ms, core_ms} per (K, precision, torch threads):
+    wall_ms and core_ms per learner-frame of the packed loop (best round)."""
+    algo = _algo_config(**algo_overrides)
+    batch = int(algo.batch_size)
+    saved = torch.get_num_threads()
+    cells = []
+    try:
+        envs = {K: make_env(*TRAIN_TASK, freq=TRAIN_FREQ, num_envs=K, seed=0) for K in sizes}
+        for K, env in envs.items():
+            obs_dim, action_dim = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
+            for precision in precisions:
+                sac, replay = _packed_learner(algo, K, precision, obs_dim, action_dim, fill=0,
+                                              capacity=warmup + (repeats + 1) * len(threads) * frames)
+                loop = _PackedLoop(env, sac, replay, batch)
+                loop.run(warmup, mode="random", learn=False)
+                for t in threads:
+                    cells.append({"K": K, "precision": precision, "threads": t, "loop": loop,
+                                  "cores": max(t, env.base_env.batch.nthread), "best": float("inf")})
+        for c in cells:  # untimed: first-call paths at this thread count
+            torch.set_num_threads(c["threads"])
+            c["loop"].run(2)
+        for _ in range(repeats):
+            for c in cells:
+                torch.set_num_threads(c["threads"])
+                start = time.perf_counter()
+                c["loop"].run(frames)
+                c["best"] = min(c["best"], (time.perf_counter() - start) * 1e3 / frames)
+    finally:
+        torch.set_num_threads(saved)
+    return [{"K": c["K"], "precision": c["precision"], "threads": c["threads"], "cores": c["cores"],
+             "wall_ms": c["best"] / c["K"], "core_ms": c["best"] * c["cores"] / c["K"]} for c in cells]
+
+
+class _PackedLoop:
+    """The packed training loop's inner work: act, env step (resetting the envs done), store
+    the K transitions, one update of every member."""
+
+    def __init__(self, env, sac, replay, batch_size: int):
+        self.env, self.sac, self.replay, self.batch_size = env, sac, replay, batch_size
+        env.set_seed(0)
+        self.td = env.reset()
+
+    def run(self, steps: int, mode: str = "stochastic", learn: bool = True) -> None:
+        env, sac, replay, td = self.env, self.sac, self.replay, self.td
+        for _ in range(steps):
+            obs = td["observation"]  # [K, obs]
+            action = sac.act(obs.unsqueeze(1), mode).squeeze(1)  # [K, d_a]
+            td["action"] = action
+            out, td = env.step_and_maybe_reset(td)
+            nxt = out["next"]
+            replay.extend({"observation": obs.unsqueeze(1), "action": action.unsqueeze(1),
+                           "reward": nxt["reward"].unsqueeze(1), "next_observation": nxt["observation"].unsqueeze(1),
+                           "terminated": nxt["terminated"].unsqueeze(1).float()})
+            if learn:
+                sac.update(replay.sample(self.batch_size))
+        self.td = td
+
+
+def _threads(t: int) -> str:
+    return f"{t} torch thread{'s' if t != 1 else ''}"
+
+
+def format_packed_updates_table(rows) -> str:
+    sizes = "x".join(map(str, rows[0]["hidden"])) if rows else "?"
+    batch = rows[0]["batch_size"] if rows else "?"
+    lines = [
+        f"Packed SAC (muscoord/packed_sac.py), learner-updates/s: obs 11, action 8, {sizes} ReLU, batch {batch}, "
+        "K learners stacked, every update samples each member's batch from its own replay; "
+        "vs SB3: median over rounds of the ratio within a round",
+        "",
+        "| torch threads | contender | learner-updates/s (per learner) | vs SB3 | vs SB3, rounds' range |",
+        "|---:|---|---:|---:|---:|",
+    ]
+    for r in rows:
+        name = "SB3 SAC.train" if r["contender"] == "sb3" else f"packed {r['contender']}"
+        vs = f"{r['vs_sb3']:.2f}x" if r["vs_sb3"] is not None else "-"
+        span = f"{r['vs_sb3_low']:.2f}–{r['vs_sb3_high']:.2f}" if r["vs_sb3"] is not None else "-"
+        lines.append(f"| {r['threads']} | {name} | {r['per_learner']:,.1f} | {vs} | {span} |")
+    if not any(r["contender"] == "sb3" for r in rows):
+        lines += ["", f"SB3 skipped: stable-baselines3 is not installed; {SB3_INSTALL}"]
+    return "\n".join(lines)
+
+
+def format_packed_loop_table(rows) -> str:
+    lines = [
+        f"Packed training loop, monoped MC {TRAIN_FREQ} Hz nominal, one LeggedEnv of num_envs = K: act, env step, "
+        "replay extend, one update of every member per step (best round)",
+        "",
+        "| K | precision | torch threads | cores used | wall ms per learner-frame | core-ms per learner-frame |",
+        "|---:|---|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(f"| {r['K']} | {r['precision']} | {r['threads']} | {r['cores']} | "
+                     f"{r['wall_ms']:.2f} | {r['core_ms']:.2f} |")
+    return "\n".join(lines)
+
+
+def format_train_goals(result, steal: float | None = None) -> str:
+    """The goal lines of `bench train` (issue 12), one per precision: the best thread count's
+    updates/s per learner vs SB3 and core-ms per learner-frame for a pack of 5."""
+    lines = []
+    k, goal = PACKED_UPDATES_GOAL
+    for precision in PACKED_PRECISIONS:
+        rows = [r for r in result.get("packed_updates", []) if r["K"] == k and r["precision"] == precision]
+        if not rows:
+            continue
+        what = f"goal: packed {k} learners, updates/s per learner vs SB3 >= {goal:g}x"
+        if rows[0]["vs_sb3"] is None:
+            lines.append(f"{what} ({precision}): skipped, stable-baselines3 is not installed (missed)")
+            continue
+        best = max(rows, key=lambda r: r["vs_sb3"])
+        verdict = "met" if best["vs_sb3"] >= goal else "missed"
+        lines.append(f"{what} ({precision}, {_threads(best['threads'])}): {best['vs_sb3']:.2f}x ({verdict})")
+    k, goal = PACKED_FRAME_GOAL
+    for precision in PACKED_PRECISIONS:
+        rows = [r for r in result.get("packed_loop", []) if r["K"] == k and r["precision"] == precision]
+        if not rows:
+            continue
+        best = min(rows, key=lambda r: r["core_ms"])
+        verdict = "met" if best["core_ms"] <= goal else "missed"
+        lines.append(f"goal: packed {k} learners, core-ms per learner-frame at {TRAIN_FREQ} Hz <= {goal:g} "
+                     f"({precision}, {_threads(best['threads'])}, {best['cores']} cores): "
+                     f"{best['core_ms']:.2f} ({verdict})")
+    if steal is not None and steal > BUSY_STEAL:
+        lines.append(f"the host was busy ({steal:.1%} CPU steal): every figure reads slow, the ratios less so")
     return "\n".join(lines)

@@ -5,8 +5,10 @@ env: simulated substeps per second of a bare C loop of mj_step against our env,
 step: where one control step of the env goes: substeps, the env's bookkeeping, the
      controller and observation transforms (muscoord.benchmarks.step_breakdown).
 train: SAC gradient updates per second, ours against stable-baselines3's SAC.train
-     (optional: pip install -e ".[bench]"), and training frames per second against
-     1 / (env + update time) (muscoord.benchmarks.train_benchmark).
+     (optional: pip install -e ".[bench]"), training frames per second against
+     1 / (env + update time), and the packed learner (K seeds in one process, fp32 and
+     bf16): learner-updates/s against SB3 and the packed 5 Hz loop's core-ms per
+     learner-frame, ending with goal lines (muscoord.benchmarks.train_benchmark).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from muscoord.benchmarks import (
     format_env_goals,
     format_env_table,
     format_step_table,
+    format_train_goals,
     format_train_table,
     steal_share,
     step_breakdown,
@@ -57,7 +60,8 @@ def main(argv=None) -> None:
             parts = step_breakdown(freq=args.freq, repeats=args.repeats or ENV_REPEATS, num_envs=args.num_envs)
             print(format_step_table(parts, freq=args.freq, num_envs=args.num_envs))
         elif args.what == "train":
-            print(format_train_table(train_benchmark(repeats=args.repeats or TRAIN_REPEATS)))
+            result = train_benchmark(repeats=args.repeats or TRAIN_REPEATS)
+            print(format_train_table(result))
     except ConfigError as err:  # a bad --freq or --num-envs: say so, no trace
         parser.error(str(err))
     steal = steal_share(ticks, cpu_ticks())
@@ -65,6 +69,8 @@ def main(argv=None) -> None:
         print(f"\nCPU steal during the run: {steal:.1%} of all CPU time (the VM's host running others)")
     if args.what == "env":
         print(format_env_goals(rows, steal))
+    elif args.what == "train":
+        print(format_train_goals(result, steal))
 
 
 if __name__ == "__main__":

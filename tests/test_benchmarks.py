@@ -97,3 +97,84 @@ def test_env_goals_say_met_or_missed_and_flag_a_busy_host():
     busy = format_env_goals(rows, steal=0.08)
     assert "0.899 (missed)" in busy and "host was busy (8.0% CPU steal)" in busy
     assert "busy" not in format_env_goals(rows, steal=None)
+
+
+def test_packed_bench_rows_tables_and_goal_lines():
+    """The packed learner's rows (tiny sizes), its tables, and the goal lines `bench train` ends with."""
+    import re
+
+    from muscoord.benchmarks import (
+        format_packed_loop_table,
+        format_packed_updates_table,
+        format_train_goals,
+        packed_loop_benchmark,
+        packed_update_benchmark,
+    )
+
+    tiny = dict(hidden=[16, 16], batch_size=16)
+    updates = packed_update_benchmark(threads=(1,), updates=2, repeats=2, fill=64, **tiny)
+    have_sb3 = updates[0]["contender"] == "sb3"
+    names = [r["contender"] for r in updates]
+    assert names[-4:] == ["K=1 fp32", "K=1 bf16", "K=5 fp32", "K=5 bf16"]
+    for r in updates:
+        assert r["per_learner"] > 0
+        if have_sb3:
+            assert r["vs_sb3_low"] <= r["vs_sb3"] <= r["vs_sb3_high"]
+    loop = packed_loop_benchmark(threads=(1,), frames=3, repeats=1, warmup=5, **tiny)
+    assert [(r["K"], r["precision"]) for r in loop] == [(1, "fp32"), (1, "bf16"), (5, "fp32"), (5, "bf16")]
+    for r in loop:  # core-ms = wall ms x cores used, per learner-frame
+        assert r["wall_ms"] > 0 and r["cores"] >= r["threads"] and r["core_ms"] == pytest.approx(r["wall_ms"] * r["cores"])
+    assert "| packed K=5 bf16 |" in format_packed_updates_table(updates) and "16x16 ReLU, batch 16" in \
+        format_packed_updates_table(updates)
+    assert format_packed_loop_table(loop).count("\n") == 3 + len(loop)
+
+    lines = format_train_goals({"packed_updates": updates, "packed_loop": loop}, steal=0.0).splitlines()
+    assert len(lines) == 4
+    for line, precision in zip(lines, ["fp32", "bf16", "fp32", "bf16"]):
+        assert re.fullmatch(r"goal: packed 5 learners, .*\(" + precision + r", 1 torch thread.*\): .* \((met|missed)\)", line)
+    assert lines[2].startswith("goal: packed 5 learners, core-ms per learner-frame at 5 Hz <= 8 (fp32")
+    if have_sb3:
+        assert lines[0].startswith("goal: packed 5 learners, updates/s per learner vs SB3 >= 3x (fp32")
+        value = float(re.search(r": ([0-9.]+)x \(", lines[1]).group(1))
+        bf16 = next(r for r in updates if r["contender"] == "K=5 bf16")
+        assert value == pytest.approx(bf16["vs_sb3"], abs=0.005)
+        assert lines[1].endswith("(met)") == (bf16["vs_sb3"] >= 3.0)
+
+
+def test_train_goals_say_met_or_missed():
+    from muscoord.benchmarks import format_train_goals
+
+    updates = [{"K": 5, "precision": p, "threads": t, "vs_sb3": v}
+               for p, t, v in (("fp32", 1, 1.5), ("fp32", 2, 1.9), ("bf16", 1, 3.2), ("bf16", 2, 2.9))]
+    loop = [{"K": 5, "precision": p, "threads": t, "cores": 2, "core_ms": c}
+            for p, t, c in (("fp32", 1, 9.0), ("fp32", 2, 8.5), ("bf16", 1, 7.9), ("bf16", 2, 6.0))]
+    assert format_train_goals({"packed_updates": updates, "packed_loop": loop}, steal=0.05).splitlines() == [
+        "goal: packed 5 learners, updates/s per learner vs SB3 >= 3x (fp32, 2 torch threads): 1.90x (missed)",
+        "goal: packed 5 learners, updates/s per learner vs SB3 >= 3x (bf16, 1 torch thread): 3.20x (met)",
+        "goal: packed 5 learners, core-ms per learner-frame at 5 Hz <= 8 (fp32, 2 torch threads, 2 cores): 8.50 (missed)",
+        "goal: packed 5 learners, core-ms per learner-frame at 5 Hz <= 8 (bf16, 2 torch threads, 2 cores): 6.00 (met)",
+        "the host was busy (5.0% CPU steal): every figure reads slow, the ratios less so",
+    ]
+
+
+def test_bench_train_prints_its_tables_and_ends_with_the_goal_lines(monkeypatch, capsys):
+    """`python -m runners.bench train`, its benchmarks shrunk to tiny sizes."""
+    import runners.bench
+    from muscoord import benchmarks
+
+    def tiny_train_benchmark(repeats):
+        tiny = dict(hidden=[16, 16], batch_size=16)
+        return {"updates": benchmarks.update_benchmark(threads=(1,), updates=2, repeats=1, fill=64),
+                "frames": benchmarks.frames_benchmark(frames=4, repeats=1, warmup=4, frames_per_batch=2),
+                "packed_updates": benchmarks.packed_update_benchmark(threads=(1,), updates=2, repeats=repeats,
+                                                                     fill=64, **tiny),
+                "packed_loop": benchmarks.packed_loop_benchmark(threads=(1,), frames=2, repeats=repeats, warmup=4,
+                                                                **tiny)}
+
+    monkeypatch.setattr(runners.bench, "train_benchmark", tiny_train_benchmark)
+    runners.bench.main(["train", "--repeats", "1"])
+    out = capsys.readouterr().out
+    assert "SAC gradient updates/s" in out and "Packed SAC" in out and "Packed training loop" in out
+    goals = [line for line in out.splitlines() if line.startswith("goal: ")]
+    assert len(goals) == 4 and all(line.endswith(("(met)", "(missed)")) for line in goals)
+    assert out.rstrip().splitlines()[-len(goals):] == goals or "host was busy" in out.rstrip().splitlines()[-1]
