@@ -1,6 +1,6 @@
 # python -m runners.train [group=option ...] [key=value ...]
 # Groups: task (monoped, biped), controller (mc, mo, fi200..fi900, fi), obs (nominal,
-# delayed, partial, delayed_partial, substituted), algo (sac), logger (wandb, csv, none).
+# delayed, partial, delayed_partial, substituted), algo (sac), logger (wandb, csv, tensorboard, none).
 defaults:
   - task: monoped
   - controller: mc
@@ -9,6 +9,7 @@ defaults:
   - logger: wandb
   - _self_
   - experiment: null        # experiment=monoped_grid | biped_grid | smoke_grid (multiruns)
+  - override hydra/job_logging: console   # no log file from Hydra: runners.train writes train.log
 
 freq: 5                     # control frequency ν_c in Hz: any divisor of 600 (study: 20, 10, 5, 3)
 seed: 0
@@ -42,3 +43,6 @@ hydra:
     subdir: ${task.name}/${obs.name}/${freq}hz/${controller.tag}/seed${seed}
   job:
     chdir: false
+  # Hydra would write .hydra/ before any check; runners.train writes it (config.yaml,
+  # hydra.yaml, overrides.yaml) once the folder is accepted, so a refused run touches nothing
+  output_subdir: null

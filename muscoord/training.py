@@ -18,15 +18,16 @@ checkpoint and says why in `train.log`.
 
 from __future__ import annotations
 
-import csv
 import json
 import logging
 import os
 import random
+import shutil
 import sys
 import time
-import zlib
+from contextlib import ExitStack
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import torch
@@ -40,8 +41,12 @@ from tqdm.auto import tqdm
 from muscoord.agent import make_sac, sac_update
 from muscoord.config import ConfigError, check_choice, load_group
 from muscoord.evaluation import eval_seeds, evaluate, scalars, upper_bound
+from muscoord.loggers import check_logger, close_logger, make_logger
 from muscoord.make import build_env
+from muscoord.metrics import MetricsFile
 from muscoord.mirror import mirror_indices, mirror_transition
+from muscoord.runlock import LOCK, RunLock, not_writable
+from muscoord.stopping import RunStopped, StopSignals
 
 log = logging.getLogger("muscoord.training")
 
@@ -118,6 +123,10 @@ def validate(cfg: DictConfig) -> None:
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise ConfigError(f"{name} must be a positive integer, got {value!r}")
 
+    seed = cfg.seed
+    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < 2**31:
+        raise ConfigError(f"seed must be a whole number from 0 to 2**31 - 1, got {seed!r} "
+                          f"({type(seed).__name__}); e.g. seed=3")
     positive_int("total_frames", cfg.total_frames)
     positive_int("eval.interval", cfg.eval.interval)
     positive_int("eval.episodes", cfg.eval.episodes)
@@ -132,7 +141,7 @@ def validate(cfg: DictConfig) -> None:
             f"algo.warmup_frames={cfg.algo.warmup_frames}: nothing would be learnt"
         )
     check_choice("resume", cfg.resume, ("auto", "never"))
-    check_choice("logger", cfg.logger.name, ("wandb", "csv", "none"))
+    check_logger(cfg)
 
 
 def identity(cfg: DictConfig) -> dict:
@@ -181,37 +190,6 @@ def _absent_keys(defaults: dict, saved: dict, prefix: str = "") -> list[str]:
 
 
 # ---------------------------------------------------------------------------- files
-class MetricsFile:
-    """metrics.csv: one row per collected batch, appended and flushed as it comes."""
-
-    def __init__(self, path: Path, columns: list[str]):
-        self.path, self.columns = path, columns
-
-    def truncate_after(self, frames: int) -> None:
-        """Drop rows past `frames` (written after the checkpoint a resume starts from)."""
-        if not self.path.exists():
-            return
-        with self.path.open() as f:
-            rows = [r for r in csv.DictReader(f) if int(r["frames"]) <= frames]
-        self._rewrite(rows)
-
-    def _rewrite(self, rows) -> None:
-        tmp = self.path.with_suffix(".tmp")
-        with tmp.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=self.columns)
-            writer.writeheader()
-            writer.writerows(rows)
-        os.replace(tmp, self.path)
-
-    def append(self, row: dict) -> None:
-        new = not self.path.exists()
-        with self.path.open("a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=self.columns)
-            if new:
-                writer.writeheader()
-            writer.writerow({k: row.get(k, "") for k in self.columns})
-
-
 def save_atomic(obj, path: Path) -> None:
     """torch.save to a temporary file, then rename: a kill never leaves half a file."""
     tmp = path.with_name(path.name + ".tmp")
@@ -243,35 +221,6 @@ def seed_everything(seed: int, deterministic: bool) -> None:
         torch.use_deterministic_algorithms(True)
 
 
-# ---------------------------------------------------------------------------- loggers
-def make_logger(cfg: DictConfig, run_dir: Path):
-    """TorchRL's WandbLogger (offline unless logger.mode=online), CSVLogger, or None."""
-    name = cfg.logger.name
-    if name == "none":
-        return None
-    if name == "csv":
-        from torchrl.record.loggers import CSVLogger
-
-        return CSVLogger(exp_name=str(cfg.run_name), log_dir=str(run_dir / "csv"))
-    from torchrl.record.loggers import WandbLogger
-
-    mode = str(cfg.logger.get("mode", "offline"))
-    check_choice("logger.mode", mode, ("offline", "online"))
-    os.environ.setdefault("WANDB_SILENT", "true")
-    return WandbLogger(
-        exp_name=str(cfg.run_name),
-        offline=mode == "offline",
-        save_dir=str(run_dir),
-        project=str(cfg.logger.project),
-        group=str(cfg.run_group),
-        # stable across processes, so a resumed run continues the same wandb run
-        id=str(cfg.run_name).replace("/", "-") + f"-{zlib.crc32(str(run_dir.resolve()).encode()):08x}",
-        resume="allow",
-        config=OmegaConf.to_container(cfg, resolve=True),
-        log_env_packages=False,
-    )
-
-
 # ---------------------------------------------------------------------------- the run
 def metric_columns(term_names) -> list[str]:
     return (
@@ -284,39 +233,110 @@ def metric_columns(term_names) -> list[str]:
     )
 
 
-def run_training(cfg: DictConfig, run_dir: str | Path) -> dict:
-    """Train per cfg in run_dir (created if needed); return the results dict."""
+def run_training(cfg: DictConfig, run_dir: str | Path, on_accept: Callable[[], None] | None = None) -> dict:
+    """Train per cfg in run_dir (created if needed); return the results dict.
+
+    In this order, so that a refused or rejected run touches nothing:
+    1. validate the config: a bad one raises ConfigError and leaves no folder (an empty
+       one made for it, e.g. by Hydra, is removed);
+    2. read the folder, writing nothing: a different config is refused (ConfigError), a
+       complete run (results.json) is returned as it is, read-only folder or not;
+    3. take the folder's lock (muscoord.runlock): FolderInUse names a live holder, an
+       unwritable folder is a ConfigError; then train. A ConfigError from here on (e.g. an
+       absent CUDA device) removes the folder again if it held nothing before;
+    4. `on_accept()` once the run is built and config.yaml written (runners.train writes
+       Hydra's .hydra/ copy there);
+    5. SIGTERM/SIGINT/SIGUSR2 stop the run at the next batch with a checkpoint and raise
+       RunStopped (muscoord.stopping); a Python handler that was there before is called then.
+    """
     run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    validate(cfg)
-    handler = _attach_file_log(run_dir)
     try:
-        return _run(cfg, run_dir)
+        validate(cfg)
+    except ConfigError:
+        _remove_if_empty(run_dir)
+        raise
+    done = _finished_run(cfg, run_dir)
+    if done is not None:
+        return done
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except PermissionError as err:
+        raise not_writable(run_dir, err) from None
+    remove = False
+    try:
+        with RunLock(run_dir) as lock:
+            fresh = {p.name for p in run_dir.iterdir()} <= {LOCK}
+            try:
+                return _locked_run(cfg, run_dir, lock, on_accept)
+            except ConfigError:
+                remove = fresh  # a rejected config leaves no folder behind
+                raise
     finally:
+        if remove:
+            shutil.rmtree(run_dir, ignore_errors=True)
+
+
+def _locked_run(cfg: DictConfig, run_dir: Path, lock: RunLock, on_accept) -> dict:
+    done = _finished_run(cfg, run_dir)  # finished by the lock's last holder meanwhile
+    if done is not None:
+        return done
+    _check_writable(run_dir)
+    with ExitStack() as cleanup:
+        handler = _attach_file_log(run_dir)
         if handler is not None:
-            logging.getLogger("muscoord").removeHandler(handler)
-            handler.close()
+            cleanup.callback(_detach_file_log, handler)
+        lock.log_takeover()
+        stop = cleanup.enter_context(StopSignals())
+        try:
+            return _run(cfg, run_dir, stop, cleanup, on_accept)
+        except RunStopped:
+            stop.call_previous()  # e.g. submitit's requeue, now that the checkpoint is written
+            raise
 
 
-def _run(cfg: DictConfig, run_dir: Path) -> dict:
+def _finished_run(cfg: DictConfig, run_dir: Path) -> dict | None:
+    """A read-only look at a folder: refuse one that holds another config (or any run, with
+    resume=never); return the results of a complete run; None for a run to start or go on."""
+    config_path = run_dir / CONFIG
+    if not config_path.exists():
+        return None
+    if cfg.resume == "never":
+        raise ConfigError(f"{run_dir} already holds a run and resume=never; pick another hydra.run.dir")
+    saved = OmegaConf.load(config_path)
+    diff = _differences(_comparable(saved), _comparable(cfg))
+    if diff:
+        raise ConfigError(
+            f"{run_dir} holds a run with a different config; refusing to resume it. "
+            f"Differences (saved -> now): {'; '.join(diff)}. Use another hydra.run.dir."
+        )
+    results_path = run_dir / RESULTS
+    if results_path.exists():
+        log.info("%s is complete (results.json present): nothing to do", run_dir)
+        return json.loads(results_path.read_text())
+    return None
+
+
+def _remove_if_empty(run_dir: Path) -> None:
+    try:
+        run_dir.rmdir()  # only an empty folder: one that Hydra made for this command
+    except OSError:
+        pass
+
+
+def _check_writable(run_dir: Path) -> None:
+    """ConfigError naming the folder when files cannot be made in it (read-only, immutable)."""
+    probe = run_dir / f".write-probe-{os.getpid()}"
+    try:
+        probe.touch()
+        probe.unlink()
+    except OSError as err:
+        raise not_writable(run_dir, err) from None
+
+
+def _run(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStack, on_accept=None) -> dict:
     results_path = run_dir / RESULTS
     ckpt_path = run_dir / CHECKPOINT
     config_path = run_dir / CONFIG
-
-    # --- a folder that already holds a run: same config, then skip or resume
-    if config_path.exists():
-        if cfg.resume == "never":
-            raise ConfigError(f"{run_dir} already holds a run and resume=never; pick another hydra.run.dir")
-        saved = OmegaConf.load(config_path)
-        diff = _differences(_comparable(saved), _comparable(cfg))
-        if diff:
-            raise ConfigError(
-                f"{run_dir} holds a run with a different config; refusing to resume it. "
-                f"Differences (saved -> now): {'; '.join(diff)}. Use another hydra.run.dir."
-            )
-        if results_path.exists():
-            log.info("%s is complete (results.json present): nothing to do", run_dir)
-            return json.loads(results_path.read_text())
 
     device = resolve_device(cfg.device)
     seed_everything(int(cfg.seed), bool(cfg.deterministic))
@@ -336,6 +356,8 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict:
     )
     if not config_path.exists():  # written once every part was built: bad values leave no folder behind
         config_path.write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    if on_accept is not None:
+        on_accept()  # runners.train: Hydra's .hydra/ copy, now that the run is accepted
     mirror = None
     if base.is_biped:
         mirror = mirror_indices(cfg.task, controller.kind, str(cfg.obs.name))
@@ -358,6 +380,7 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict:
         metrics.truncate_after(0)
 
     logger = make_logger(cfg, run_dir)
+    cleanup.callback(close_logger, logger)  # however the run ends: flush and close its files
     total = int(cfg.total_frames)
     warmup = int(cfg.algo.warmup_frames)
     collector = None
@@ -452,11 +475,20 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict:
         if frames >= next_ckpt or frames >= total:
             checkpoint()
             next_ckpt += cfg.checkpoint.interval
+        if stop.requested:  # a signal: checkpoint at this batch boundary, then stop
+            if last_ckpt_frames != frames:
+                checkpoint()
+            break
         bar.set_postfix(fps=f"{row['fps']:.0f}", eval_return=f"{latest_eval:.1f}", refresh=False)
         bar.update(n)  # redraws at most every `interval` seconds
     bar.close()
     if collector is not None:
         collector.shutdown()
+    if stop.requested:
+        msg = (f"stopped by {stop.name} at frame {frames}; checkpoint {ckpt_path} holds frame {last_ckpt_frames}; "
+               f"run the same command again to resume from there")
+        log.warning(msg)
+        raise RunStopped(msg, stop.signum)
 
     # --- final evaluation on fresh terrain
     eval_env.set_seed(final_seed)
@@ -473,8 +505,6 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict:
     if logger is not None:
         for key in ("success_rate", "normalized_return_mean", "normalized_return_std"):
             logger.log_scalar(f"final/{key}", results[key], step=frames)
-        if hasattr(logger, "experiment"):
-            logger.experiment.finish()
     log.info("final: success %.0f%%, normalized return %.3f ± %.3f over %d episodes",
              100 * results["success_rate"], results["normalized_return_mean"],
              results["normalized_return_std"], results["episodes"])
@@ -482,19 +512,29 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict:
 
 
 def _attach_file_log(run_dir: Path) -> logging.Handler | None:
-    """Also write muscoord's log lines to <run_dir>/train.log, unless Hydra already does.
+    """Also write muscoord's log lines to <run_dir>/train.log, unless a handler already does.
 
-    Returns the handler to detach when the run ends (launchers reuse processes).
+    Returns the handler to detach when the run ends (launchers reuse processes); None, with
+    a warning, when train.log cannot be opened (a read-only folder).
     """
     path = os.path.abspath(run_dir / "train.log")
     loggers = [logging.getLogger(), logging.getLogger("muscoord")]
     logging.getLogger("muscoord").setLevel(logging.INFO)
     if any(getattr(h, "baseFilename", None) == path for lg in loggers for h in lg.handlers):
         return None
-    handler = logging.FileHandler(path)
+    try:
+        handler = logging.FileHandler(path)
+    except OSError as err:
+        log.warning("cannot write %s (%s): log lines go to the console only", path, err.strerror)
+        return None
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
     logging.getLogger("muscoord").addHandler(handler)
     return handler
+
+
+def _detach_file_log(handler: logging.Handler) -> None:
+    logging.getLogger("muscoord").removeHandler(handler)
+    handler.close()
 
 
 def load_policy(run_dir: str | Path, device="cpu"):

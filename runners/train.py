@@ -4,20 +4,35 @@ Hydra composes conf/config.yaml; the run folder is
 outputs/runs/<task>/<obs>/<freq>hz/<controller>/seed<seed> (multirun:
 outputs/sweeps/...). Starting the same command again resumes from the folder's last
 checkpoint (resume=auto), or skips a finished run.
+
+Exit codes (every failure is one line on stderr, `error: ...`):
+    0    finished, or skipped (the folder already holds the finished run)
+    1    the run failed: a NaN loss stopped it (the last good checkpoint kept), or a file
+         could not be written (e.g. no space left on device)
+    2    refused at start: a bad config value, a folder holding another config (or any run
+         with resume=never), a folder that is not writable; a rejected config leaves no folder
+    3    the folder is in use by another live process (host, pid and since when are named)
+    128+N  stopped by signal N after writing a checkpoint: SIGTERM 143, SIGINT (Ctrl-C)
+         130, SIGUSR2 140; the same command resumes from that frame
 """
 
 from __future__ import annotations
 
 import os
 import sys
+from pathlib import Path
 
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from muscoord.config import CONF_DIR, ConfigError
+from muscoord.runlock import FolderInUse
+from muscoord.stopping import RunStopped
 from muscoord.training import TrainingError, run_training
+
+EXIT_FAILED, EXIT_REFUSED, EXIT_IN_USE = 1, 2, 3
 
 
 def torch_threads(launcher) -> int:
@@ -31,16 +46,40 @@ def torch_threads(launcher) -> int:
     return cores
 
 
+def write_hydra_copy(cfg: DictConfig, run_dir: Path) -> None:
+    """Hydra's own record of this launch in <run_dir>/.hydra/ (config.yaml as composed,
+    hydra.yaml, overrides.yaml), written only once the run is accepted: Hydra's
+    `output_subdir` is off (conf/config.yaml), as it would write before any check."""
+    hydra_cfg = HydraConfig.get()
+    folder = run_dir / ".hydra"
+    folder.mkdir(exist_ok=True)
+    (folder / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
+    (folder / "hydra.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create({"hydra": hydra_cfg})))
+    (folder / "overrides.yaml").write_text(OmegaConf.to_yaml(hydra_cfg.overrides.task))
+
+
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
 def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
-    run_dir = hydra_cfg.runtime.output_dir
+    run_dir = Path(hydra_cfg.runtime.output_dir)
     torch.set_num_threads(torch_threads(hydra_cfg.launcher))
     try:
-        results = run_training(cfg, run_dir)
-    except (ConfigError, TrainingError) as err:
+        results = run_training(cfg, run_dir, on_accept=lambda: write_hydra_copy(cfg, run_dir))
+    except RunStopped as stop:
+        print(f"stopped: {stop}", file=sys.stderr)
+        sys.exit(stop.exit_code)
+    except FolderInUse as err:
         print(f"error: {err}", file=sys.stderr)
-        sys.exit(2 if isinstance(err, ConfigError) else 1)
+        sys.exit(EXIT_IN_USE)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(EXIT_REFUSED)
+    except TrainingError as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(EXIT_FAILED)
+    except OSError as err:  # a file of the run could not be read or written
+        print(f"error: {run_dir}: {err}", file=sys.stderr)
+        sys.exit(EXIT_FAILED)
     print(f"{run_dir}: success {100 * results['success_rate']:.0f}%, normalized return "
           f"{results['normalized_return_mean']:.3f} ± {results['normalized_return_std']:.3f}")
     return float(results["normalized_return_mean"])
