@@ -2,8 +2,9 @@
 
 Collects every training run (a folder with a run's config.yaml) at any depth below the
 given folders and writes tables (Markdown, LaTeX, CSV), robust statistics, learning
-curves and the list of missing or failed runs into DIR (default <first dir>/report);
-DIR/README.md says how to read them. Exit code 2 when a folder is absent or holds no run.
+curves and the list of missing, failed, crashed-at-start and corrupt runs (metrics.csv
+frames that repeat or go back) into DIR (default <first dir>/report); DIR/README.md says
+how to read them. Exit code 2 when a folder is absent or holds no run.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from muscoord.report import Run, build_report, stats
-from muscoord.report.collect import read_error
+from muscoord.report.collect import read_error, read_metrics
 from muscoord.report.curves import seed_band
 from runners.report import main
 
@@ -199,7 +199,8 @@ def test_runner_errors_and_output(tmp_path, capsys, sweep):
     main([str(sweep[0] / "biped"), "--out", str(tmp_path / "out")])
     printed = capsys.readouterr().out.splitlines()
     assert printed == [str(tmp_path / "out"),
-                       "6 runs found: 6 finished, 0 failed, 0 unfinished; 0 grid points without a run folder"]
+                       "6 runs found: 6 finished, 0 failed, 0 unfinished, 0 crashed at start, 0 corrupt; "
+                       "0 grid points without a run folder"]
 
 
 @pytest.mark.parametrize("line", ["2024-05-01 10:00:01,000 ERROR non-finite loss_actor at frame 50; stopped.",
@@ -222,3 +223,67 @@ def test_unstable_final_episodes_are_warned_about(tmp_path):
     (folder / "results.json").write_text(json.dumps({**results, "unstable_episodes": 2}))
     lines = warning_lines(find_runs(tmp_path))
     assert len(lines) == 1 and "unstable" in lines[0] and "(2 of 10)" in lines[0] and "seed1" in lines[0]
+
+
+def test_runs_that_crashed_at_start_are_listed(tmp_path, capsys):
+    """Folders a run left before its config.yaml (.hydra/, train.log, checkpoint.pt) and a config.yaml
+    without metrics rows are listed as crashed, never silently skipped, and are in no table."""
+    write_run(tmp_path, "monoped", "nominal", 5, "mc", 0, np.ones(10), np.ones(10, bool))
+    # .hydra/config.yaml (Hydra's copy, with interpolations) and train.log, no config.yaml
+    hydra_only = tmp_path / "monoped" / "nominal" / "5hz" / "mc" / "seed1"
+    (hydra_only / ".hydra").mkdir(parents=True)
+    (hydra_only / ".hydra" / "config.yaml").write_text(
+        "task: {name: monoped, density: 4500.0}\ncontroller: {name: mc, tag: mc}\nobs: {name: nominal}\n"
+        "freq: 5\nseed: 1\ntotal_frames: 3000\nalgo: {c_nu: 0.5, gamma: '${discount:${algo.c_nu},${freq}}'}\n")
+    (hydra_only / "train.log").write_text("2024-05-01 10:00:01,000 ERROR CUDA out of memory\n")
+    # a checkpoint only: identity unknown
+    (tmp_path / "monoped" / "nominal" / "5hz" / "mc" / "seed2").mkdir()
+    (tmp_path / "monoped" / "nominal" / "5hz" / "mc" / "seed2" / "checkpoint.pt").write_bytes(b"x")
+    # config.yaml but no metrics.csv
+    no_rows = write_run(tmp_path, "monoped", "nominal", 5, "mc", 3, last_frame=0)
+    (no_rows / "metrics.csv").unlink()
+    main([str(tmp_path), "--out", str(tmp_path / "out")])
+    printed = capsys.readouterr().out.splitlines()[1]
+    assert printed.startswith("4 runs found: 1 finished, 0 failed, 0 unfinished, 3 crashed at start, 0 corrupt")
+    runs = {r["seed"]: r for r in read_csv(tmp_path / "out" / "runs.csv")}
+    assert set(runs) == {"0", "1", "3"} and runs["1"]["status"] == runs["3"]["status"] == "crashed"
+    assert "no config.yaml (found .hydra/, train.log)" in runs["1"]["problem"]
+    assert "CUDA out of memory" in runs["1"]["problem"]
+    assert "config.yaml but no metrics.csv rows" in runs["3"]["problem"]
+    missing = (tmp_path / "out" / "missing.md").read_text()
+    assert "| monoped | 5 Hz | nominal | MC | 1 | crashed |" in missing
+    assert f"`{tmp_path / 'monoped' / 'nominal' / '5hz' / 'mc' / 'seed2'}`: crashed at start: no config.yaml " \
+           "(found checkpoint.pt)" in missing
+    readme = (tmp_path / "out" / "README.md").read_text()
+    assert "- crashed: monoped 5 Hz nominal MC seed 1" in readme and "seed2`: crashed at start" in readme
+    assert read_csv(tmp_path / "out" / "success_rate.csv")[0]["MC_seeds"] == "1"
+
+
+def test_a_run_whose_frames_repeat_or_go_back_is_flagged_not_finished(tmp_path, capsys):
+    """Two processes appending to one metrics.csv: frames repeat and go back. Such a run is named
+    with the reason and left out of the tables and curves even with results.json; a torn last
+    line (a kill mid-write) is no disorder."""
+    for seed in (0, 1, 2):
+        write_run(tmp_path, "monoped", "nominal", 5, "mc", seed, np.full(10, 100.0 * (seed + 1)), np.ones(10, bool))
+    seed1 = tmp_path / "monoped" / "nominal" / "5hz" / "mc" / "seed1" / "metrics.csv"
+    with seed1.open("a") as f:
+        f.write("1500,15.0,,\n2000,20.0,,\n")          # a second process's rows
+    seed2 = tmp_path / "monoped" / "nominal" / "5hz" / "mc" / "seed2" / "metrics.csv"
+    with seed2.open("a") as f:
+        f.write("15")                                    # torn: no line end
+    main([str(tmp_path), "--out", str(tmp_path / "out")])
+    printed = capsys.readouterr().out.splitlines()[1]
+    assert printed.startswith("3 runs found: 2 finished, 0 failed, 0 unfinished, 0 crashed at start, 1 corrupt")
+    runs = {r["seed"]: r for r in read_csv(tmp_path / "out" / "runs.csv")}
+    assert runs["1"]["status"] == "corrupt" and runs["0"]["status"] == runs["2"]["status"] == "finished"
+    assert "frames repeat or go back in 1 row(s), first at line 8: frame 1500 goes back after 3000" in runs["1"]["problem"]
+    assert "| monoped | 5 Hz | nominal | MC | 1 | corrupt |" in (tmp_path / "out" / "missing.md").read_text()
+    ret = read_csv(tmp_path / "out" / "normalized_return.csv")[0]
+    assert ret["MC_seeds"] == "2" and float(ret["MC_mean"]) == pytest.approx((100 + 300) / 2 / 200)
+    last, _, _, disorder = read_metrics(seed2)
+    assert last == 3000 and disorder is None
+    with seed2.open("a") as f:
+        f.write("00,15.0,,\n1500,15.0,,\n")          # the torn row completed, then repeated
+    assert "in 2 row(s), first at line 8: frame 1500 goes back after 3000" in read_metrics(seed2).disorder
+    seed2.write_text("frames,wall_time_s\n500,1\n1000,2\n1000,2\n")
+    assert "in 1 row(s), first at line 4: frame 1000 repeats after 1000" in read_metrics(seed2).disorder

@@ -13,6 +13,6 @@ statistics.md/.csv), budget (success, return, speed at budget fractions, AUC, fr
 """
 
 from muscoord.report.build import NoRunsError, Summary, build_report
-from muscoord.report.collect import Run, find_runs
+from muscoord.report.collect import CrashedFolder, Run, find_runs, scan
 
-__all__ = ["NoRunsError", "Run", "Summary", "build_report", "find_runs"]
+__all__ = ["CrashedFolder", "NoRunsError", "Run", "Summary", "build_report", "find_runs", "scan"]

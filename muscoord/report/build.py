@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from muscoord.report import body, budget, curves, grid, mass, robust, tables
-from muscoord.report.collect import Run, find_runs
+from muscoord.report.collect import CrashedFolder, Run, scan
 
 IDENTITY = ["task", "freq", "obs", "controller", "seed", "total_frames", "density", "mass_scale"]
 RESULT_KEYS = ["episodes", "success_rate", "normalized_return_mean", "normalized_return_std", "return_mean",
@@ -29,43 +29,54 @@ class NoRunsError(ValueError):
 @dataclass
 class Summary:
     out: Path
-    runs: int
+    runs: int            # run folders found, crashed ones of unknown identity included
     finished: int
     failed: int
     unfinished: int
     missing_cells: int
+    crashed: int = 0     # crashed at start (identified or not)
+    corrupt: int = 0     # metrics.csv frames repeat or go back
 
     def line(self) -> str:
         return (f"{self.runs} runs found: {self.finished} finished, {self.failed} failed, "
-                f"{self.unfinished} unfinished; {self.missing_cells} grid points without a run folder")
+                f"{self.unfinished} unfinished, {self.crashed} crashed at start, {self.corrupt} corrupt; "
+                f"{self.missing_cells} grid points without a run folder")
 
 
-def collect(dirs: list[str | Path]) -> list[Run]:
-    """The runs below every folder of `dirs`; NoRunsError naming a folder that is absent or empty."""
-    runs = []
+def collect_all(dirs: list[str | Path]) -> tuple[list[Run], list[CrashedFolder]]:
+    """The runs below every folder of `dirs` and the crashed folders of unknown identity;
+    NoRunsError naming a folder that is absent or holds neither."""
+    runs, unknown = [], []
     for d in map(Path, dirs):
         if not d.is_dir():
             raise NoRunsError(f"{d} does not exist or is not a folder")
-        found = find_runs(d)
-        if not found:
+        found, crashed = scan(d)
+        if not found and not crashed:
             raise NoRunsError(f"{d} holds no training run (no config.yaml of a run below it)")
         runs += found
+        unknown += crashed
     unique = {r.path.resolve(): r for r in runs}  # overlapping dirs list a run once
-    return sorted(unique.values(), key=lambda r: (grid.task_key(r.task), -r.freq, grid.condition_key(r.obs),
+    runs = sorted(unique.values(), key=lambda r: (grid.task_key(r.task), -r.freq, grid.condition_key(r.obs),
                                                   grid.controller_key(r.controller), r.seed, str(r.path)))
+    return runs, sorted({c.path.resolve(): c for c in unknown}.values(), key=lambda c: str(c.path))
+
+
+def collect(dirs: list[str | Path]) -> list[Run]:
+    """The runs below every folder of `dirs` (see collect_all)."""
+    return collect_all(dirs)[0]
 
 
 def write_runs_csv(runs: list[Run], path: Path) -> None:
     """runs.csv: one row per run: identity, status, last frame, error, results.json fields."""
     terms = sorted({k for r in runs if r.finished for k in r.results if k.startswith("term_")})
-    fields = IDENTITY + ["status", "last_frame", "error"] + RESULT_KEYS + terms + ["path"]
+    fields = IDENTITY + ["status", "last_frame", "error", "problem"] + RESULT_KEYS + terms + ["path"]
     with path.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
         writer.writeheader()
         for r in runs:
             row = dict(r.results or {})
             row.update({k: getattr(r, k) for k in IDENTITY}, status=r.status, last_frame=r.last_frame,
-                       error=r.error, path=str(r.path))
+                       error=r.error, problem=r.problem, path=str(r.path))
             writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
 
 
@@ -80,19 +91,26 @@ README_TEXT = """\
 | `budget.md`, `budget.csv` | budget-aware comparison per cell: success (%) · forward speed and normalized return at 25 %, 50 %, 100 % of the budget, final stochastic-policy success beside the deterministic one, AUC of the normalized-return curve, frames to 80 % success; mean over seeds [95% bootstrap CI] |
 | `mass_sensitivity.md`, `.png`, `.pdf` | only when runs of one (task, freq, condition) differ in body mass: final success (%) and frames to 80 % success vs body mass (kg), one line per controller, mean over seeds, bars min–max |
 | `curves_<task>.png`, `.pdf` | learning curves: eval normalized return vs frames, mean over seeds, shaded min–max across seeds |
-| `missing.md` | runs without results.json (last frame, error) and grid points with no run folder |
-| `runs.csv` | one row per run folder: identity (with `density`, `mass_scale`), status (finished / failed / unfinished), last frame, results.json fields (`success_rate` a fraction 0..1, as in results.json), path |
+| `missing.md` | runs not counted as finished (status, last frame, why) and grid points with no run folder |
+| `runs.csv` | one row per run folder: identity (with `density`, `mass_scale`), status (see below), last frame, error, problem, results.json fields (`success_rate` a fraction 0..1, as in results.json), path |
 
 ## How to read the numbers
 
-- Normalized return = return / U with U = 40 ν_c (2 per step × 20 s): 1.0 is the upper bound.
+- Normalized return = return / U with U = (1 + ẋ_d) · 20 s · ν_c (r_hlty + r_for = 1 + ẋ_d per
+  step; 40 ν_c at ẋ_d = 1 m/s): 1.0 is the upper bound. results.json's `upper_bound` is U.
+- Status of a run folder: `finished` (results.json), `failed` (train.log has an error),
+  `unfinished` (still running or killed), `crashed` (at start: .hydra/, train.log or
+  checkpoint.pt but no config.yaml, or config.yaml without a metrics.csv row; a crashed
+  folder without .hydra/config.yaml is listed by its path), `corrupt` (metrics.csv frames
+  repeat or go back, as two processes on one folder leave them: even with results.json it
+  is in no table, statistic or curve). Only finished runs are in the tables.
 - A table cell pools all final-evaluation episodes of all finished seeds of the cell. With run i
   evaluated on n_i episodes with mean m_i and std s_i (population std, as results.json):
   mean = Σ n_i m_i / N and std = sqrt(Σ n_i (s_i² + (m_i − mean)²) / N), N = Σ n_i: the mean
   and std of all N episodes together. Success rate = Σ n_i p_i / N in %.
 - Bold: the highest value shown in the row (ties: all of them).
-- Unfinished and failed runs are in no table or statistic (they are listed in `missing.md`);
-  their learning curves are drawn as far as they got.
+- Unfinished, failed, crashed and corrupt runs are in no table or statistic (they are listed in
+  `missing.md`); unfinished and failed runs' learning curves are drawn as far as they got.
 - Body mass is part of a run's identity (body = task.density × task.mass_scale; mass_scale
   absent in older runs: 1.0). Per task, the tables, statistics, curves, budget page and the
   grid of `missing.md` use only the main body: the body of most of the task's run folders
@@ -117,7 +135,8 @@ README_TEXT = """\
 """
 
 
-def readme(runs: list[Run], summary: Summary, dirs, main: list[Run] | None = None) -> str:
+def readme(runs: list[Run], summary: Summary, dirs, main: list[Run] | None = None,
+           unknown: list[CrashedFolder] = ()) -> str:
     main = runs if main is None else main
     lines = ["# Report", "", f"Runs collected below: {', '.join(f'`{d}`' for d in dirs)}", "",
              f"**{summary.line()}.**", ""]
@@ -126,12 +145,16 @@ def readme(runs: list[Run], summary: Summary, dirs, main: list[Run] | None = Non
         lines += ["## Bodies", ""] + [f"- {n}" for n in notes] + [""]
     open_runs = [r for r in runs if not r.finished]
     gaps = grid.missing_cells(main)
-    if open_runs or gaps or grid.warning_lines(runs):
+    if open_runs or gaps or unknown or grid.warning_lines(runs):
         lines += ["## Missing (details in `missing.md`)", ""]
         for r in open_runs[:20]:
             lines.append(f"- {r.status}: {r.task} {r.freq} Hz {r.obs} {grid.label(r.controller)} seed {r.seed}, "
                          f"last frame {r.last_frame if r.last_frame is not None else 'none'}"
-                         + (f": {r.error}" if r.error else ""))
+                         + (f": {r.problem}" if r.problem else ""))
+        for c in unknown[:20]:
+            lines.append(f"- crashed: `{c.path}`: {c.reason}")
+        if len(unknown) > 20:
+            lines.append(f"- … and {len(unknown) - 20} more crashed folders")
         if len(open_runs) > 20:
             lines.append(f"- … and {len(open_runs) - 20} more runs without results.json")
         for t, f, o, c, s in gaps[:20]:
@@ -147,14 +170,16 @@ def readme(runs: list[Run], summary: Summary, dirs, main: list[Run] | None = Non
 
 def build_report(dirs: list[str | Path], out: str | Path | None = None) -> Summary:
     """Collect the runs below `dirs` and write the report into `out` (default <dirs[0]>/report)."""
-    runs = collect(dirs)
+    runs, unknown = collect_all(dirs)
     main = body.main_runs(runs)
     out = Path(out) if out is not None else Path(dirs[0]) / "report"
     out.mkdir(parents=True, exist_ok=True)
-    summary = Summary(out=out, runs=len(runs), finished=sum(r.finished for r in runs),
+    summary = Summary(out=out, runs=len(runs) + len(unknown), finished=sum(r.finished for r in runs),
                       failed=sum(r.status == "failed" for r in runs),
                       unfinished=sum(r.status == "unfinished" for r in runs),
-                      missing_cells=len(grid.missing_cells(main)))
+                      missing_cells=len(grid.missing_cells(main)),
+                      crashed=sum(r.status == "crashed" for r in runs) + len(unknown),
+                      corrupt=sum(r.status == "corrupt" for r in runs))
     write_runs_csv(runs, out / "runs.csv")
     (out / "tables.md").write_text(tables.markdown(main))
     (out / "tables.tex").write_text(tables.latex(main))
@@ -164,9 +189,9 @@ def build_report(dirs: list[str | Path], out: str | Path | None = None) -> Summa
     (out / "statistics.md").write_text(robust.markdown(stat_rows))
     (out / "budget.md").write_text(budget.markdown(main))
     budget.write_csv(main, out / "budget.csv")
-    for task in grid.tasks(main):
-        curves.plot_task([r for r in main if r.task == task], out / f"curves_{task}")
+    for task in grid.tasks(main):  # a corrupt run's frames are out of order: no curve of it
+        curves.plot_task([r for r in main if r.task == task and r.corrupt is None], out / f"curves_{task}")
     mass.write(runs, out)
-    (out / "missing.md").write_text(grid.missing_markdown(runs, main))
-    (out / "README.md").write_text(readme(runs, summary, dirs, main))
+    (out / "missing.md").write_text(grid.missing_markdown(runs, main, unknown))
+    (out / "README.md").write_text(readme(runs, summary, dirs, main, unknown))
     return summary

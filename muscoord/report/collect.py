@@ -4,11 +4,17 @@ A run folder (written by `muscoord.training`) holds config.yaml and metrics.csv,
 results.json once finished. A folder is taken as a run when its config.yaml names
 task.name, controller.tag, obs.name, freq and seed (wandb's and hydra's own
 config.yaml files do not); folders below a run and hidden folders are not searched.
+A run that crashed at start is found too (status `crashed`): a folder with .hydra/,
+train.log or checkpoint.pt but no run's config.yaml (its identity then comes from
+.hydra/config.yaml; without one it is a `CrashedFolder`, known by its path only), or
+a config.yaml without a single metrics.csv row. A run whose metrics.csv frames repeat
+or go back (two processes on one folder) is `corrupt`: never counted as finished.
 The body is part of a run's identity: `Run.body` = task.density x task.mass_scale
 (mass_scale absent in older configs: 1.0), so runs that differ only in body mass
 (`<sweep>/monoped/nominal/3hz/mc/density1000/seed0/`) are never taken for one another.
 
-    runs = find_runs(["outputs/sweeps"])     # list[Run], sorted by identity
+    runs = find_runs("outputs/sweeps")       # list[Run], sorted by identity
+    runs, unknown = scan("outputs/sweeps")   # and the crashed folders of unknown identity
 """
 
 from __future__ import annotations
@@ -25,6 +31,8 @@ from typing import NamedTuple
 from omegaconf import OmegaConf
 
 CONFIG, METRICS, RESULTS, LOG = "config.yaml", "metrics.csv", "results.json", "train.log"
+CHECKPOINT, HYDRA = "checkpoint.pt", ".hydra"
+STARTED = (HYDRA, LOG, CHECKPOINT)  # what a run leaves before (or without) its config.yaml
 
 
 class EvalPoint(NamedTuple):
@@ -58,17 +66,30 @@ class Run:
     density: float | None = None             # task.density, kg/m^3
     mass_scale: float = 1.0                  # task.mass_scale (absent in older runs: 1.0)
     evals: list[EvalPoint] = field(default_factory=list)  # every evaluation row, in file order
+    crashed: str | None = None               # why it counts as crashed at start, if it does
+    corrupt: str | None = None               # what is wrong with its metrics.csv, if anything
 
     @property
     def finished(self) -> bool:
-        return self.results is not None
+        """results.json, and nothing that makes its numbers doubtful (a crash at start, corrupt metrics)."""
+        return self.results is not None and self.crashed is None and self.corrupt is None
 
     @property
     def status(self) -> str:
-        """finished | failed (train.log has an error) | unfinished (still running or killed)."""
+        """corrupt (metrics.csv frames repeat or go back) | crashed (at start) | finished |
+        failed (train.log has an error) | unfinished (still running or killed)."""
+        if self.corrupt:
+            return "corrupt"
+        if self.crashed:
+            return "crashed"
         if self.finished:
             return "finished"
         return "failed" if self.error else "unfinished"
+
+    @property
+    def problem(self) -> str:
+        """What the report says of a run it leaves out: the reasons and train.log's error, '' if none."""
+        return "; ".join(p for p in (self.corrupt, self.crashed, self.error) if p)
 
     @property
     def body(self) -> float | None:
@@ -89,15 +110,25 @@ class Run:
 def _identity(path: Path) -> dict | None:
     """task, controller, obs, freq, seed, total_frames, density, mass_scale of a run's config.yaml, else None."""
     try:
-        cfg = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
-        density, scale = _float(cfg["task"].get("density")), _float(cfg["task"].get("mass_scale"))
+        cfg = OmegaConf.load(path)
+
+        def get(key: str, required: bool = True):
+            # only these keys are resolved: Hydra's copy (.hydra/config.yaml) holds interpolations
+            # whose resolvers (algo.gamma's) the report does not load
+            value = OmegaConf.select(cfg, key)
+            if value is None and required:
+                raise KeyError(key)
+            return value
+
+        density, scale = _float(get("task.density", False)), _float(get("task.mass_scale", False))
+        total = get("total_frames", False)
         return {
-            "task": str(cfg["task"]["name"]),
-            "controller": str(cfg["controller"]["tag"]),
-            "obs": str(cfg["obs"]["name"]),
-            "freq": int(cfg["freq"]),
-            "seed": int(cfg["seed"]),
-            "total_frames": int(cfg["total_frames"]) if cfg.get("total_frames") is not None else None,
+            "task": str(get("task.name")),
+            "controller": str(get("controller.tag")),
+            "obs": str(get("obs.name")),
+            "freq": int(get("freq")),
+            "seed": int(get("seed")),
+            "total_frames": int(total) if total is not None else None,
             "density": density,
             "mass_scale": 1.0 if scale is None else scale,
         }
@@ -113,26 +144,50 @@ def _float(text: str | None) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def read_metrics(path: Path) -> tuple[int | None, list[tuple[int, float]], list[EvalPoint]]:
-    """(last frame, [(frames, eval_normalized_return)], [EvalPoint]) of a metrics.csv.
+class Metrics(NamedTuple):
+    """What the report reads from a metrics.csv."""
 
-    An evaluation row is one with any eval column filled in; a cut last line is skipped.
+    last_frame: int | None                   # frames of the last row; None without rows
+    curve: list[tuple[int, float]]           # (frames, eval_normalized_return)
+    evals: list[EvalPoint]
+    disorder: str | None                     # where frames repeat or go back; None when they rise
+
+
+def read_metrics(path: Path) -> Metrics:
+    """The rows of a metrics.csv (absent: no rows).
+
+    An evaluation row is one with any eval column filled in. A torn last line (no line
+    end: a kill in mid-write) and rows without a numeric frames value are skipped. Frames
+    rise from row to row in a sound file; where they repeat or go back (two processes
+    appending to one file), `disorder` says how often and where first.
     """
     if not path.exists():
-        return None, [], []
-    last, curve, evals = None, [], []
-    with path.open(newline="") as f:
-        for row in csv.DictReader(f):
-            frames = _float(row.get("frames"))
-            if frames is None:
-                continue
-            last = int(frames)
-            point = EvalPoint(last, **{k: _float(row.get(col)) for k, col in EVAL_COLUMNS.items()})
-            if point.normalized_return is not None:
-                curve.append((last, point.normalized_return))
-            if any(v is not None for v in point[1:]):
-                evals.append(point)
-    return last, curve, evals
+        return Metrics(None, [], [], None)
+    lines = path.read_text(errors="replace").splitlines(keepends=True)
+    if lines and not lines[-1].endswith(("\n", "\r")):
+        lines.pop()  # torn
+    last, curve, evals, bad, first_bad = None, [], [], 0, None
+    for number, row in enumerate(csv.DictReader(lines), start=2):
+        frames = _float(row.get("frames"))
+        if frames is None:
+            continue
+        frames = int(frames)
+        if last is not None and frames <= last:
+            bad += 1
+            if first_bad is None:
+                how = "repeats" if frames == last else "goes back"
+                first_bad = f"line {number}: frame {frames} {how} after {last}"
+        last = frames
+        point = EvalPoint(frames, **{k: _float(row.get(col)) for k, col in EVAL_COLUMNS.items()})
+        if point.normalized_return is not None:
+            curve.append((frames, point.normalized_return))
+        if any(v is not None for v in point[1:]):
+            evals.append(point)
+    disorder = None
+    if bad:
+        disorder = (f"{METRICS} frames repeat or go back in {bad} row(s), first at {first_bad} "
+                    "(two processes wrote this folder?): not counted as finished")
+    return Metrics(last, curve, evals, disorder)
 
 
 _LEVEL = re.compile(r"(?:^|[\s\[])(ERROR|CRITICAL)[\]\s]+(?:-\s*)?(.*)")
@@ -153,31 +208,63 @@ def read_error(path: Path) -> str | None:
     return found
 
 
-def load_run(folder: Path) -> Run | None:
-    """The Run of a folder holding a run's config.yaml, else None."""
+class CrashedFolder(NamedTuple):
+    """A run folder that crashed at start and says nothing of its identity."""
+
+    path: Path
+    reason: str
+
+
+def _started(folder: Path) -> list[str]:
+    """The files and folders of STARTED that `folder` holds (a run began there)."""
+    return [f"{name}/" if name == HYDRA else name for name in STARTED if (folder / name).exists()]
+
+
+def load_run(folder: Path) -> Run | CrashedFolder | None:
+    """The Run of a run folder; a CrashedFolder for one that crashed before saying what it is;
+    None for a folder that is no run (no run's config.yaml, nothing a run leaves)."""
+    started = _started(folder)
     ident = _identity(folder / CONFIG)
+    crashed = None
     if ident is None:
-        return None
-    run = Run(path=folder, **ident)
+        if not started:
+            return None
+        what = "no config.yaml" if not (folder / CONFIG).exists() else "a config.yaml that is not a run's"
+        crashed = f"crashed at start: {what} (found {', '.join(started)})"
+        ident = _identity(folder / HYDRA / CONFIG)
+        if ident is None:
+            error = read_error(folder / LOG)
+            return CrashedFolder(folder, crashed + (f": {error}" if error else ""))
+    run = Run(path=folder, **ident, crashed=crashed)
     if (folder / RESULTS).exists():
         try:
             run.results = json.loads((folder / RESULTS).read_text())
         except json.JSONDecodeError as err:
             run.error = f"unreadable {RESULTS}: {err}"
-    run.last_frame, run.curve, run.evals = read_metrics(folder / METRICS)
+    run.last_frame, run.curve, run.evals, run.corrupt = read_metrics(folder / METRICS)
+    if run.crashed is None and run.results is None and run.last_frame is None:
+        run.crashed = f"crashed at start (or just started): config.yaml but no {METRICS} rows"
     if not run.finished and run.error is None:
         run.error = read_error(folder / LOG)
     return run
 
 
+def scan(folder: str | Path) -> tuple[list[Run], list[CrashedFolder]]:
+    """Every run at any depth below `folder` (itself included), sorted by identity, and every
+    folder that crashed at start without an identity, sorted by path."""
+    runs, unknown = [], []
+    for root, dirs, files in os.walk(folder):
+        found = load_run(Path(root)) if CONFIG in files or any(n in files or n in dirs for n in STARTED) else None
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        if isinstance(found, Run):
+            runs.append(found)
+            dirs[:] = []  # nothing below a run folder is another run
+        elif found is not None:
+            unknown.append(found)
+    runs.sort(key=lambda r: (r.task, r.obs, -r.freq, r.controller, r.body or 0.0, r.seed, str(r.path)))
+    return runs, sorted(unknown, key=lambda c: str(c.path))
+
+
 def find_runs(folder: str | Path) -> list[Run]:
     """Every run at any depth below `folder` (itself included), sorted by identity."""
-    runs = []
-    for root, dirs, files in os.walk(folder):
-        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
-        if CONFIG in files:
-            run = load_run(Path(root))
-            if run is not None:
-                runs.append(run)
-                dirs[:] = []  # nothing below a run folder is another run
-    return sorted(runs, key=lambda r: (r.task, r.obs, -r.freq, r.controller, r.body or 0.0, r.seed, str(r.path)))
+    return scan(folder)[0]

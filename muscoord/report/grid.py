@@ -95,22 +95,28 @@ def budgets(runs: list[Run]) -> list[int]:
     return sorted({r.total_frames for r in runs if r.total_frames is not None})
 
 
-def missing_markdown(runs: list[Run], grid_runs: list[Run] | None = None) -> str:
-    """missing.md: unfinished and failed runs of `runs`, grid points of `grid_runs` (default:
-    `runs`; the report passes the main-body runs) with no run folder, warnings."""
+def missing_markdown(runs: list[Run], grid_runs: list[Run] | None = None, unknown=()) -> str:
+    """missing.md: runs of `runs` not counted as finished, crashed folders of unknown identity
+    (`unknown`, CrashedFolder), grid points of `grid_runs` (default: `runs`; the report passes
+    the main-body runs) with no run folder, warnings."""
     grid_runs = runs if grid_runs is None else grid_runs
     lines = ["# Missing and failed runs", ""]
     open_runs = [r for r in runs if not r.finished]
-    lines += [f"## Runs without results.json ({len(open_runs)})", ""]
+    lines += [f"## Runs not counted as finished ({len(open_runs) + len(unknown)})", "",
+              "No results.json, or one the report does not trust (status `corrupt`: metrics.csv frames "
+              "repeat or go back; `crashed`: crashed at start).", ""]
     if open_runs:
         lines += ["| task | freq | condition | controller | seed | status | last frame | of | error | folder |",
                   "|---|---|---|---|---|---|---|---|---|---|"]
         for r in open_runs:
-            error = (r.error or "").replace("|", "\\|")
+            error = r.problem.replace("|", "\\|")
             last = "no rows" if r.last_frame is None else str(r.last_frame)
             lines.append(f"| {r.task} | {r.freq} Hz | {r.obs} | {label(r.controller)} | {r.seed} | {r.status} "
                          f"| {last} | {r.total_frames or '?'} | {error} | `{r.path}` |")
-    else:
+    if unknown:
+        lines += ["", "Crashed at start, identity unknown (no config.yaml, no .hydra/config.yaml):", ""]
+        lines += [f"- `{c.path}`: {c.reason}" for c in unknown]
+    if not open_runs and not unknown:
         lines.append("None: every run folder found holds results.json.")
     gaps = missing_cells(grid_runs)
     lines += ["", f"## Grid points with no run folder ({len(gaps)})", "",
