@@ -1,0 +1,340 @@
+"""Packed training (issue 12): K seeds in one process, each member the run of its own seed.
+
+Tiny budgets: 20 Hz, 300 frames, 32x32 networks, batch 32, warm-up 100, one torch thread
+(the CPU is shared; 2 threads on a busy machine make the small matmuls ~20x slower).
+"""
+
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from muscoord import pack as packing
+from muscoord.config import ConfigError
+from muscoord.mirror import mirror_indices
+from muscoord.packed_sac import PackedSAC
+from muscoord.runlock import FolderInUse, RunLock
+from muscoord.stopping import RunStopped
+from muscoord.training import TrainingError
+from test_training import cfg_of, read_frames
+
+ROOT = Path(__file__).resolve().parent.parent
+PACK = ["logger=none", "progress=false", "freq=20", "total_frames=300", "algo.hidden=[32,32]", "algo.batch_size=32",
+        "algo.warmup_frames=100", "frames_per_batch=1", "eval.episodes=2", "eval.final_episodes=2",
+        "eval.final_stochastic=true", "eval.interval=150", "checkpoint.interval=100", "algo.num_threads=1"]
+SOLO_FILES = {"config.yaml", "metrics.csv", "checkpoint.pt", "checkpoint.prev.pt", "results.json", "train.log",
+              "run.lock"}
+NUMBERS = ["episodes", "unstable_episodes", "train_return", "train_healthy", "train_forward", "train_ctrl",
+           "train_knee", "eval_return", "eval_success_rate", "loss_actor", "loss_qvalue", "loss_alpha", "alpha",
+           "entropy"]
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    saved = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(saved)
+
+
+def train(folder: Path, seeds, *overrides):
+    """run_pack of `seeds` with member folders folder/seed<s>."""
+    return packing.run_pack(cfg_of(*PACK, *overrides), seeds, [folder / f"seed{s}" for s in seeds])
+
+
+def rows(run_dir: Path) -> list[dict]:
+    with open(run_dir / "metrics.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def without_clock(table):
+    return [{k: v for k, v in r.items() if k not in ("wall_time_s", "fps")} for r in table]
+
+
+def snapshot(folder: Path) -> dict:
+    """Every file under folder: its bytes and mtime (ns)."""
+    return {str(p.relative_to(folder)): (p.read_bytes(), p.stat().st_mtime_ns)
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def assert_close_rows(a, b):
+    assert [r["frames"] for r in a] == [r["frames"] for r in b]
+    for ra, rb in zip(a, b):
+        for key in NUMBERS:
+            assert (ra[key] == "") == (rb[key] == ""), (ra["frames"], key)
+            if ra[key] != "":
+                assert float(ra[key]) == pytest.approx(float(rb[key]), rel=1e-4, abs=1e-6), (ra["frames"], key)
+
+
+@pytest.fixture(scope="module")
+def packs(tmp_path_factory):
+    """Seed 3 trained in packs [3], [1, 3], [3, 1], and [3, 1] again (module-wide, ~10 s)."""
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("packs")
+    out = {}
+    for name, seeds in (("alone", [3]), ("after1", [1, 3]), ("first", [3, 1]), ("again", [3, 1])):
+        out[name] = (root / name, train(root / name, seeds))
+    return out
+
+
+# ---------------------------------------------------------------------------- the files
+def test_every_member_leaves_the_files_of_its_solo_run(packs):
+    folder, results = packs["first"]
+    assert [r["seed"] for r in results] == [3, 1]
+    for index, seed in enumerate((3, 1)):
+        run = folder / f"seed{seed}"
+        assert {p.name for p in run.iterdir()} == SOLO_FILES
+        saved = OmegaConf.load(run / "config.yaml")
+        assert saved.seed == seed and saved.get("seeds") is None and "provenance" in saved
+        assert saved.run_name == f"monoped-nominal-20hz-mc-s{seed}"
+        on_disk = json.loads((run / "results.json").read_text())
+        assert on_disk == json.loads(json.dumps(results[index]))
+        for key in ("success_rate", "normalized_return_mean", "normalized_return_std", "episodes", "seed",
+                    "total_frames", "stochastic_success_rate", "body_mass_kg", "provenance"):
+            assert key in on_disk, key
+        assert on_disk["seed"] == seed and on_disk["total_frames"] == 300 and on_disk["episodes"] == 2
+        ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
+        assert ckpt["frames"] == 300 and ckpt["config"]["seed"] == seed
+        assert ckpt["packed_sac"]["seed"] == seed and ckpt["replay"]["seed"] == seed
+        assert ckpt["packed_sac"]["step"] == 200  # one update per frame after the 100 warm-up frames
+        assert ckpt["replay"]["size"] == 300
+        assert torch.load(run / "checkpoint.prev.pt", weights_only=False)["frames"] == 200
+        table = rows(run)
+        assert [int(r["frames"]) for r in table] == list(range(50, 301, 50))
+        assert [r["frames"] for r in table if r["eval_return"] != ""] == ["150", "300"]
+        assert all(r["loss_qvalue"] == "" for r in table[:2]) and all(r["loss_qvalue"] != "" for r in table[2:])
+        log = (run / "train.log").read_text()
+        assert f"(member {index})" in log and log.count("final: success") == 1
+        assert f"member {1 - index}" not in log
+
+
+# ---------------------------------------------------------------------------- independence
+def test_a_member_does_not_depend_on_its_pack(packs):
+    alone = packs["alone"][0] / "seed3"
+    for name in ("after1", "first"):
+        other = packs[name][0] / "seed3"
+        assert_close_rows(rows(alone), rows(other))
+        a = torch.load(alone / "checkpoint.pt", weights_only=False)["replay"]["fields"]
+        b = torch.load(other / "checkpoint.pt", weights_only=False)["replay"]["fields"]
+        for key in a:  # the warm-up's transitions bit for bit, the rest to float rounding
+            assert torch.equal(a[key][:100], b[key][:100]), key
+            torch.testing.assert_close(a[key], b[key], rtol=1e-4, atol=1e-5)
+    assert json.loads((alone / "results.json").read_text())["normalized_return_mean"] == pytest.approx(
+        json.loads((packs["first"][0] / "seed3" / "results.json").read_text())["normalized_return_mean"], rel=1e-4)
+    # and the members of one pack are different runs
+    assert rows(packs["first"][0] / "seed1")[0]["train_return"] != rows(alone)[0]["train_return"]
+
+
+def test_the_same_pack_twice_gives_the_same_numbers(packs):
+    for seed in (3, 1):
+        first, again = (without_clock(rows(packs[n][0] / f"seed{seed}")) for n in ("first", "again"))
+        assert first == again and len(first) == 6
+
+
+def test_a_member_resumed_beside_a_fresh_one_goes_on_as_alone(tmp_path, packs, monkeypatch):
+    """Seed 3 stopped at frame 150, resumed alone and beside a fresh seed 1 (in its warm-up
+    while seed 3 acts and learns): seed 3's rows after the resume are the same."""
+    stop_at_update(monkeypatch, 50)  # frame 150
+    with pytest.raises(RunStopped):
+        train(tmp_path / "stopped", [3])
+    monkeypatch.undo()
+    for name in ("alone", "beside"):
+        shutil.copytree(tmp_path / "stopped" / "seed3", tmp_path / name / "seed3")
+    train(tmp_path / "alone", [3])
+    train(tmp_path / "beside", [1, 3])
+    assert_close_rows(rows(tmp_path / "alone" / "seed3"), rows(tmp_path / "beside" / "seed3"))
+    assert "from frame 150" in (tmp_path / "beside" / "seed3" / "train.log").read_text()
+    # the fresh member is the run its seed makes in any pack
+    assert_close_rows(rows(tmp_path / "beside" / "seed1"), rows(packs["after1"][0] / "seed1"))
+
+
+# ---------------------------------------------------------------------------- stops
+def stop_at_update(monkeypatch, n, signum=signal.SIGTERM):
+    """The n-th PackedSAC.update sends this process `signum` (as Slurm's SIGTERM would)."""
+    real, calls = PackedSAC.update, {"n": 0}
+
+    def update(self, batch):
+        calls["n"] += 1
+        if calls["n"] == n:
+            os.kill(os.getpid(), signum)
+        return real(self, batch)
+
+    monkeypatch.setattr(PackedSAC, "update", update)
+
+
+def test_a_signal_checkpoints_every_member_and_the_pack_resumes(tmp_path, monkeypatch):
+    stop_at_update(monkeypatch, 73)  # in the update after frame 173
+    with pytest.raises(RunStopped, match="SIGTERM") as stopped:
+        train(tmp_path, [0, 1])
+    assert stopped.value.exit_code == 128 + signal.SIGTERM
+    for seed in (0, 1):
+        run = tmp_path / f"seed{seed}"
+        assert torch.load(run / "checkpoint.pt", weights_only=False)["frames"] == 173
+        assert "stopped by SIGTERM at frame 173" in (run / "train.log").read_text()
+        assert read_frames(run / "metrics.csv") == [50, 100, 150, 173]
+        assert not (run / "results.json").exists()
+    monkeypatch.undo()
+    # seed 0's latest checkpoint is unreadable: it goes on from its previous one (frame 100),
+    # seed 1 from frame 173, each counting its own frames; the fallback is in seed 0's log only
+    (tmp_path / "seed0" / "checkpoint.pt").write_bytes(b"torn")
+    train(tmp_path, [0, 1])
+    assert read_frames(tmp_path / "seed0" / "metrics.csv") == [50, 100, 150, 200, 250, 300]
+    assert read_frames(tmp_path / "seed1" / "metrics.csv") == [50, 100, 150, 173, 200, 250, 300]
+    for seed, start in ((0, 100), (1, 173)):
+        run = tmp_path / f"seed{seed}"
+        assert json.loads((run / "results.json").read_text())["seed"] == seed
+        log = (run / "train.log").read_text()
+        assert f"from frame {start}" in log
+        assert ("previous checkpoint" in log) == (seed == 0)
+        assert torch.load(run / "checkpoint.pt", weights_only=False)["packed_sac"]["step"] == 200
+
+
+def test_nan_in_one_member_stops_it_alone(tmp_path, packs, monkeypatch):
+    """Seed 3's actor weights turn NaN in the update after frame 250: seed 3 stops there
+    with its frame-200 checkpoint kept and the reason in its train.log; seed 1 trains on,
+    the run it would be in any pack."""
+    real, calls = PackedSAC.update, {"n": 0}
+
+    def poisoned(self, batch):
+        calls["n"] += 1
+        if calls["n"] == 150:
+            with torch.no_grad():
+                self.actor[0][0][self.seeds.index(3)].fill_(float("nan"))
+        return real(self, batch)
+
+    monkeypatch.setattr(PackedSAC, "update", poisoned)
+    with pytest.raises(TrainingError, match=r"1 of 2 members stopped: seed 3: non-finite .* at frame 250.*frame 200"):
+        train(tmp_path, [1, 3])
+    nan_run, good_run = tmp_path / "seed3", tmp_path / "seed1"
+    assert torch.load(nan_run / "checkpoint.pt", weights_only=False)["frames"] == 200
+    assert not (nan_run / "results.json").exists()
+    assert "non-finite" in (nan_run / "train.log").read_text()
+    assert "non-finite" not in (good_run / "train.log").read_text()
+    assert json.loads((good_run / "results.json").read_text())["seed"] == 1
+    assert without_clock(rows(good_run)) == without_clock(rows(packs["after1"][0] / "seed1"))
+
+
+# ---------------------------------------------------------------------------- skip and refuse
+def test_a_partly_done_pack_trains_only_the_rest(tmp_path, packs):
+    shutil.copytree(packs["alone"][0] / "seed3", tmp_path / "seed3")
+    before = snapshot(tmp_path / "seed3")
+    results = train(tmp_path, [3, 2])
+    assert snapshot(tmp_path / "seed3") == before
+    assert results[0] == json.loads((tmp_path / "seed3" / "results.json").read_text())
+    assert results[1]["seed"] == 2 and (tmp_path / "seed2" / "results.json").exists()
+    assert "pack of seeds [2] (member 0)" in (tmp_path / "seed2" / "train.log").read_text()
+    assert train(tmp_path, [3, 2]) == results  # all complete: nothing trains
+    assert snapshot(tmp_path / "seed3") == before
+
+
+def test_a_member_of_another_config_refuses_the_whole_pack(tmp_path):
+    other = tmp_path / "seed2"
+    other.mkdir()
+    OmegaConf.save(packing.member_config(cfg_of(*PACK, "algo.lr=0.001"), 2), other / "config.yaml", resolve=True)
+    before = snapshot(tmp_path)
+    with pytest.raises(ConfigError, match=r"nothing was written: seed 2: .*algo\.lr: 0\.001 -> 0\.0003"):
+        train(tmp_path, [1, 2])
+    assert snapshot(tmp_path) == before and not (tmp_path / "seed1").exists()
+
+
+def test_a_member_folder_in_use_refuses_the_pack(tmp_path):
+    (tmp_path / "seed2").mkdir()
+    with RunLock(tmp_path / "seed2"):  # another process's lock (flock is per open file)
+        with pytest.raises(FolderInUse, match="seed2 is in use"):
+            train(tmp_path, [1, 2])
+    assert not (tmp_path / "seed1").exists()  # made for this pack, removed again
+
+
+@pytest.mark.parametrize("seeds,words", [([], ["empty"]), ([1, 1], ["repeats"]), ([1, "a"], ["'a'"]),
+                                         ([1, 2.5], ["2.5"])])
+def test_bad_seeds_are_refused_before_any_folder(tmp_path, seeds, words):
+    with pytest.raises(ConfigError) as err:
+        packing.run_pack(cfg_of(*PACK), seeds, [tmp_path / f"m{i}" for i in range(len(seeds))])
+    for word in words:
+        assert word in str(err.value)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_pack_arguments_are_refused(tmp_path):
+    with pytest.raises(ConfigError, match="2 seeds .* 1 run folders"):
+        packing.run_pack(cfg_of(*PACK), [1, 2], [tmp_path / "a"])
+    with pytest.raises(ConfigError, match="repeat a folder"):
+        packing.run_pack(cfg_of(*PACK), [1, 2], [tmp_path / "a", tmp_path / "a"])
+    with pytest.raises(ConfigError, match="num_envs=2"):
+        packing.run_pack(cfg_of(*PACK, "num_envs=2"), [1], [tmp_path / "a"])
+    with pytest.raises(ConfigError, match="eval.episodes"):
+        packing.run_pack(cfg_of(*PACK, "eval.episodes=0"), [1], [tmp_path / "a"])
+    assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------------------- schedule, biped
+def test_blocks_of_frames_take_as_many_updates(tmp_path):
+    """frames_per_batch=50: 50 env steps, then 50 updates; the same number of updates in the end."""
+    train(tmp_path, [0], "frames_per_batch=50")
+    ckpt = torch.load(tmp_path / "seed0" / "checkpoint.pt", weights_only=False)
+    assert ckpt["packed_sac"]["step"] == 200 and ckpt["frames"] == 300
+    assert read_frames(tmp_path / "seed0" / "metrics.csv") == list(range(50, 301, 50))
+
+
+def test_biped_members_store_every_transition_mirrored(tmp_path):
+    train(tmp_path, [0, 1], "task=biped", "freq=10", "total_frames=150", "checkpoint.interval=150",
+          "eval.interval=150", "eval.final_stochastic=false")
+    cfg = cfg_of(*PACK, "task=biped")
+    obs_perm, act_perm = mirror_indices(cfg.task, "mc", "nominal")
+    for seed in (0, 1):
+        replay = torch.load(tmp_path / f"seed{seed}" / "checkpoint.pt", weights_only=False)["replay"]
+        assert replay["size"] == 300  # 150 frames, each stored twice
+        f = replay["fields"]
+        assert torch.equal(f["observation"][1::2], f["observation"][0::2][:, obs_perm])
+        assert torch.equal(f["next_observation"][1::2], f["next_observation"][0::2][:, obs_perm])
+        assert torch.equal(f["action"][1::2], f["action"][0::2][:, act_perm])
+        assert torch.equal(f["reward"][1::2], f["reward"][0::2])
+        assert not torch.equal(f["observation"][1::2], f["observation"][0::2])
+
+
+# ---------------------------------------------------------------------------- kill -9
+KILLABLE = textwrap.dedent("""
+    import sys, torch
+    from pathlib import Path
+    from hydra import compose, initialize_config_dir
+    from muscoord.config import CONF_DIR
+    from muscoord.pack import run_pack
+    torch.set_num_threads(1)
+    folder, overrides = Path(sys.argv[1]), sys.argv[2:]
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=overrides)
+    run_pack(cfg, [0, 1], [folder / "seed0", folder / "seed1"])
+""")
+
+
+def test_kill_9_and_resume_of_a_pack(tmp_path):
+    overrides = [*PACK, "total_frames=400", "eval.interval=200"]
+    proc = subprocess.Popen([sys.executable, "-c", KILLABLE, str(tmp_path), *overrides], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (tmp_path / "seed1" / "checkpoint.prev.pt").exists():
+        time.sleep(0.05)  # two checkpoints of the last member: frame 200 reached
+    proc.kill()
+    proc.wait()
+    assert (tmp_path / "seed1" / "checkpoint.pt").exists(), "no checkpoint before the kill"
+    assert not (tmp_path / "seed0" / "results.json").exists(), "killed too late to test resume"
+    before = {s: read_frames(tmp_path / f"seed{s}" / "metrics.csv") for s in (0, 1)}
+    packing.run_pack(cfg_of(*overrides), [0, 1], [tmp_path / "seed0", tmp_path / "seed1"])
+    for seed in (0, 1):
+        run = tmp_path / f"seed{seed}"
+        frames = read_frames(run / "metrics.csv")
+        assert frames[-1] == 400 and all(a < b for a, b in zip(frames, frames[1:])), frames
+        assert frames == list(range(50, 401, 50)) and len(before[seed]) >= 4
+        log = (run / "train.log").read_text()
+        assert "resuming" in log and "took over the lock" in log
+        assert json.loads((run / "results.json").read_text())["total_frames"] == 400
