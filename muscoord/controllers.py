@@ -12,7 +12,8 @@
 
 Maps are linear from [-1, 1]: θ_eq onto the task's range per joint, each variable k
 onto [0, k_max]. Actions outside [-1, 1] are clipped to it, as a bounded action space
-implies; a wrong shape or a NaN raises.
+implies; a wrong shape or a NaN raises. An action of another int or float dtype is cast
+to float32 (what the observation transforms then see too); bool and complex raise.
 """
 
 from __future__ import annotations
@@ -30,6 +31,17 @@ from torchrl.envs.transforms import Transform
 from muscoord.config import ConfigError, check_choice
 
 CONTROLLER_KINDS = ("fi", "mo", "mc")
+
+
+def float_action(action: torch.Tensor) -> torch.Tensor:
+    """An action of another real dtype (int, float64, ...) as float32; ValueError naming the
+    dtype for bool and complex actions."""
+    if action.dtype is torch.bool or action.is_complex():
+        raise ValueError(
+            f"action of dtype {action.dtype}; expected real numbers in [-1, 1] "
+            "(float32, or any int or float dtype, which is cast to float32)"
+        )
+    return action.to(torch.float32)
 
 
 class ImpedanceController(Transform):
@@ -142,10 +154,15 @@ class ImpedanceController(Transform):
         return self._buffers["weight_t"].T.numpy().copy(), self._buffers["bias"].numpy().copy()
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
-        # Transform._inv_call for our one key pair, without its generic loop (the hot path)
+        # Transform._inv_call for our one key pair, without its generic loop (the hot path).
+        # `tensordict` is the env's copy of the input: a cast action set here is what the
+        # forward transforms (LastAction) read; the caller's tensordict keeps its own.
         action = tensordict.get("action", None)
         if action is None:
             raise KeyError(f"{self.name} controller: 'action' not found in {tensordict}")
+        if action.dtype is not torch.float32:
+            action = float_action(action)
+            tensordict.set("action", action)
         return tensordict.set("command", self._inv_apply_transform(action))
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import re
 
 import numpy as np
-import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import Compose, TransformedEnv
@@ -34,14 +33,10 @@ class ComposedEnv(TransformedEnv):
     and without type checks, the step is: inverse transforms (on a shallow copy of the
     input's top level, where `Transform.inv` clones nested entries too), base step, transforms.
     Anything else goes through TorchRL's own `step`. A test holds both to the same
-    outputs. An action of another int or float dtype is first cast to float32 in the
-    input (bool and complex actions are refused).
+    outputs.
     """
 
     def step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action", None)
-        if action is not None and action.dtype is not torch.float32:
-            tensordict.set("action", float_action(action))
         base, keys = self.base_env, tensordict.keys()
         if (
             "_step" in keys
@@ -63,17 +58,6 @@ class ComposedEnv(TransformedEnv):
             next_data = t._step(data_in, next_data)
         tensordict.set("next", next_data)
         return tensordict
-
-
-def float_action(action: torch.Tensor) -> torch.Tensor:
-    """An action of another real dtype (int, float64, ...) as the env's float32; ValueError for
-    bool and complex actions, naming the dtype."""
-    if action.dtype is torch.bool or action.is_complex():
-        raise ValueError(
-            f"action of dtype {action.dtype}; expected real numbers in [-1, 1] "
-            "(float32, or any int or float dtype, which is cast to float32)"
-        )
-    return action.to(torch.float32)
 
 
 def build_env(

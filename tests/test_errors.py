@@ -98,11 +98,12 @@ def test_action_of_another_real_dtype_is_cast(dtype):
         values = torch.randint(-1, 2, (2, 8), generator=g)   # -1, 0, 1: exact in every dtype
         tds[0]["action"] = values.to(dtype)
         tds[1]["action"] = values.to(torch.float32)
-        outs = [env.step(td) for env, td in zip(envs, tds)]
-        assert outs[0]["action"].dtype == torch.float32
+        outs = [env.step(td)["next"] for env, td in zip(envs, tds)]
+        assert outs[0]["last_action"].dtype == outs[0]["observation"].dtype == torch.float32
+        assert set(outs[0].keys(True, True)) == set(outs[1].keys(True, True))
         for key in outs[1].keys(True, True):
             torch.testing.assert_close(outs[0][key], outs[1][key], rtol=0, atol=0, msg=str(key))
-        tds = [out["next"] for out in outs]
+        tds = outs
 
 
 @pytest.mark.parametrize("dtype", [torch.bool, torch.complex64])
