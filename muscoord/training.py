@@ -39,12 +39,15 @@ from torchrl.envs import RewardSum, Transform
 from tqdm.auto import tqdm
 
 from muscoord.agent import make_sac, sac_update
+from muscoord.checkpoint import (CheckpointError, load_checkpoint, load_replay_state, remove_stale_temps,
+                                 replay_capacity, replay_state, save_checkpoint, write_atomic)
 from muscoord.config import ConfigError, check_choice, load_group
 from muscoord.evaluation import eval_seeds, evaluate, scalars, upper_bound
 from muscoord.loggers import check_logger, close_logger, make_logger
 from muscoord.make import build_env
 from muscoord.metrics import MetricsFile
 from muscoord.mirror import mirror_indices, mirror_transition
+from muscoord.provenance import provenance
 from muscoord.runlock import LOCK, RunLock, not_writable
 from muscoord.stopping import RunStopped, StopSignals
 
@@ -62,7 +65,11 @@ PROGRESS_SECONDS_TTY, PROGRESS_SECONDS_LOG = 1.0, 60.0
 RESUMABLE_KEYS = ("resume", "progress", "device", "logger", "eval.final_episodes", "eval.final_stochastic", "hydra",
                   # how the update is computed, not what: same maths up to rounding
                   "algo.fast_loss", "algo.fused_adam", "algo.num_threads", "algo.compile",
-                  "algo.compile_mode", "algo.cudagraphs")
+                  "algo.compile_mode", "algo.cudagraphs",
+                  # package versions and git revision of the code (muscoord.provenance): recorded, not compared
+                  "provenance")
+# Keys a checkpoint must hold to go on training from it (load_policy needs "sac" and "frames").
+RESUME_KEYS = ("frames", "wall_time_s", "sac", "rng", "train_episodes")
 
 REPLAY_KEYS = (
     "observation",
@@ -190,27 +197,42 @@ def _absent_keys(defaults: dict, saved: dict, prefix: str = "") -> list[str]:
 
 
 # ---------------------------------------------------------------------------- files
-def save_atomic(obj, path: Path) -> None:
-    """torch.save to a temporary file, then rename: a kill never leaves half a file."""
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
 def write_json_atomic(data: dict, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    os.replace(tmp, path)
+    """JSON via a per-process temp file, fsync, rename; a full disk raises DiskFullError."""
+    text = (json.dumps(data, indent=2) + "\n").encode()
+    write_atomic(Path(path), lambda f: f.write(text))
+
+
+def _write_or_stop(write: Callable[[], None], prefix: str = "") -> None:
+    """Run a file write; a full disk or an unwritable file stops the run with a one-line
+    TrainingError (also in train.log) instead of a traceback."""
+    try:
+        write()
+    except CheckpointError as err:
+        log.error("%s%s", prefix, err)
+        raise TrainingError(f"{prefix}{err}") from None
 
 
 def _rng_state() -> dict:
-    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+    """torch (CPU), numpy and python RNG states, and every CUDA device's when CUDA is present."""
+    state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
 
 
 def _set_rng_state(state: dict) -> None:
-    torch.set_rng_state(state["torch"])
+    torch.set_rng_state(state["torch"].cpu())  # a checkpoint loaded with map_location=cuda moved it
     np.random.set_state(state["numpy"])
     random.setstate(state["python"])
+    cuda = state.get("cuda")
+    if cuda is not None and torch.cuda.is_available():
+        if len(cuda) != torch.cuda.device_count():
+            log.warning("the checkpoint holds the RNG states of %d CUDA device(s), this machine has %d: "
+                        "restoring the first %d", len(cuda), torch.cuda.device_count(),
+                        min(len(cuda), torch.cuda.device_count()))
+        for index, device_state in enumerate(cuda[: torch.cuda.device_count()]):
+            torch.cuda.set_rng_state(device_state.cpu(), index)
 
 
 def seed_everything(seed: int, deterministic: bool) -> None:
@@ -350,12 +372,17 @@ def _run(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStack, 
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_dim = env.action_spec.shape[-1]
     sac = make_sac(cfg.algo, obs_dim=obs_dim, action_dim=action_dim, gamma=float(cfg.algo.gamma), device=device)
+    # sized to what this run can store (all its frames; the biped's mirrored ones too), not algo.buffer_size
+    capacity = replay_capacity(int(cfg.total_frames), int(cfg.frames_per_batch), int(cfg.num_envs),
+                               mirrored=base.is_biped, buffer_size=int(cfg.algo.buffer_size))
     replay = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(int(cfg.algo.buffer_size), device=device),
+        storage=LazyTensorStorage(capacity, device=device),
         batch_size=int(cfg.algo.batch_size),
     )
     if not config_path.exists():  # written once every part was built: bad values leave no folder behind
-        config_path.write_text(OmegaConf.to_yaml(cfg, resolve=True))
+        saved = {**OmegaConf.to_container(cfg, resolve=True), "provenance": provenance()}
+        yaml = OmegaConf.to_yaml(OmegaConf.create(saved)).encode()
+        _write_or_stop(lambda: write_atomic(config_path, lambda f: f.write(yaml)))
     if on_accept is not None:
         on_accept()  # runners.train: Hydra's .hydra/ copy, now that the run is accepted
     mirror = None
@@ -366,16 +393,25 @@ def _run(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStack, 
     body_mass = float(base.body.model.body_mass.sum())
     metrics = MetricsFile(run_dir / METRICS, metric_columns(terms))
     frames, wall_offset = 0, 0.0
-    if ckpt_path.exists():
-        state = torch.load(ckpt_path, map_location=device, weights_only=False)
+    remove_stale_temps(run_dir)  # this process holds the folder's lock: other processes' temp files are stale
+    required = RESUME_KEYS + (("replay",) if cfg.checkpoint.replay_buffer else ())
+    try:  # checkpoint.pt, else checkpoint.prev.pt when the latest is unreadable (said in the log)
+        loaded = load_checkpoint(ckpt_path, required, map_location=device)
+    except CheckpointError as err:
+        log.error("%s", err)
+        raise TrainingError(str(err)) from None
+    # whether checkpoint.pt is a good file, to be kept as checkpoint.prev.pt when the next one is written
+    latest_readable = loaded is not None and loaded[1] == ckpt_path
+    if loaded is not None:
+        state, used = loaded
         sac.load_state_dict(state["sac"])
         if "replay" in state:
-            replay.load_state_dict(state["replay"])
+            load_replay_state(replay, state["replay"])
         _set_rng_state(state["rng"])
         base._episode[:] = state["train_episodes"]
         frames, wall_offset = int(state["frames"]), float(state["wall_time_s"])
         metrics.truncate_after(frames)
-        log.info("resuming %s from frame %d", run_dir, frames)
+        log.info("resuming %s from frame %d (%s)", run_dir, frames, used.name)
     elif metrics.path.exists():
         metrics.truncate_after(0)
 
@@ -397,7 +433,7 @@ def _run(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStack, 
     eval_seed, final_seed = eval_seeds(int(cfg.seed), int(cfg.eval.seed_offset))[:2]  # periodic, final
     next_eval = (frames // cfg.eval.interval + 1) * cfg.eval.interval
     next_ckpt = (frames // cfg.checkpoint.interval + 1) * cfg.checkpoint.interval
-    last_ckpt_frames = frames if ckpt_path.exists() else None
+    last_ckpt_frames = frames if loaded is not None else None
     start = time.perf_counter() - wall_offset
     interval = PROGRESS_SECONDS_TTY if sys.stderr.isatty() else PROGRESS_SECONDS_LOG
     bar = tqdm(total=total, initial=frames, disable=not cfg.progress, unit="frame",
@@ -405,7 +441,7 @@ def _run(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStack, 
     latest_eval = float("nan")
 
     def checkpoint():
-        nonlocal last_ckpt_frames
+        nonlocal last_ckpt_frames, latest_readable
         state = {
             "frames": frames,
             "wall_time_s": time.perf_counter() - start,
@@ -415,9 +451,10 @@ def _run(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStack, 
             "config": OmegaConf.to_container(cfg, resolve=True),
         }
         if cfg.checkpoint.replay_buffer:
-            state["replay"] = replay.state_dict()
-        save_atomic(state, ckpt_path)
-        last_ckpt_frames = frames
+            state["replay"] = replay_state(replay)  # the filled rows and the write cursor
+        _write_or_stop(lambda: save_checkpoint(state, ckpt_path, keep_previous=latest_readable),
+                       f"checkpoint at frame {frames} not written: ")
+        last_ckpt_frames, latest_readable = frames, True
 
     for batch in collector or []:
         batch = batch.reshape(-1)
@@ -501,7 +538,9 @@ def _run(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStack, 
         for key in ("success_rate", "normalized_return_mean", "normalized_return_std", "forward_speed_mean"):
             results[f"stochastic_{key}"] = noisy[key]
     results["wall_time_s"] = round(time.perf_counter() - start, 2)
-    write_json_atomic(results, results_path)
+    results["provenance"] = provenance()  # package versions, git revision (of the code that finished the run)
+    _write_or_stop(lambda: write_json_atomic(results, results_path),
+                   f"results.json not written (checkpoint.pt holds frame {last_ckpt_frames}): ")
     if logger is not None:
         for key in ("success_rate", "normalized_return_mean", "normalized_return_std"):
             logger.log_scalar(f"final/{key}", results[key], step=frames)
@@ -538,10 +577,21 @@ def _detach_file_log(handler: logging.Handler) -> None:
 
 
 def load_policy(run_dir: str | Path, device="cpu"):
-    """(config, policy) of a run folder's last checkpoint."""
+    """(config, policy, frames) of a run folder's last readable checkpoint.
+
+    checkpoint.pt, else checkpoint.prev.pt when the latest is unreadable (said in the log);
+    ConfigError when the folder holds no config.yaml or no readable checkpoint.
+    """
     run_dir = Path(run_dir)
-    if not (run_dir / CONFIG).exists() or not (run_dir / CHECKPOINT).exists():
+    loaded = None
+    if (run_dir / CONFIG).exists():
+        try:
+            loaded = load_checkpoint(run_dir / CHECKPOINT, ("sac", "frames"), map_location=device)
+        except CheckpointError as err:
+            raise ConfigError(str(err)) from None
+    if loaded is None:
         raise ConfigError(f"{run_dir} is not a run folder with {CONFIG} and {CHECKPOINT}")
+    state = loaded[0]
     cfg = OmegaConf.load(run_dir / CONFIG)
     # a run saved before a task key existed: that key takes today's default, said aloud
     defaults = load_group("task", cfg.task.name)
@@ -555,7 +605,6 @@ def load_policy(run_dir: str | Path, device="cpu"):
     probe = build_env(cfg, num_envs=1, seed=0, device=device)
     sac = make_sac(cfg.algo, obs_dim=probe.observation_spec["observation"].shape[-1],
                    action_dim=probe.action_spec.shape[-1], gamma=float(cfg.algo.gamma), device=device)
-    state = torch.load(run_dir / CHECKPOINT, map_location=device, weights_only=False)
     sac.load_state_dict(state["sac"])
     return cfg, sac.policy, int(state["frames"])
 
