@@ -102,17 +102,22 @@ def write_atomic(path: Path, write: Callable, before_replace: Callable[[], None]
         except OSError:
             pass
         kept = f"{path.name} is unchanged" if path.exists() else f"no {path.name} was written"
-        if _is_disk_full(err):
-            raise DiskFullError(
-                f"no space left on device writing {path} ({_first_line(err)}); the temp file was removed "
-                f"and {kept}. Free space on that filesystem (or move the run folder to another one) "
-                f"and run the same command again to resume"
-            ) from None
-        if isinstance(err, OSError):
-            raise CheckpointError(f"cannot write {path} ({_first_line(err)}); {kept}. "
-                                  f"Check that the folder is writable, then run the same command again") from None
+        if _is_disk_full(err) or isinstance(err, OSError):
+            raise write_error(path, err, f"the temp file was removed and {kept}") from None
         raise
     _sync_folder(path.parent)
+
+
+def write_error(path: Path, err: BaseException, kept: str = "") -> CheckpointError:
+    """The one-line error for a failed write of `path`: DiskFullError ("no space left on
+    device") when the filesystem is full, else CheckpointError; `kept` says what is intact."""
+    kept = f"; {kept}" if kept else ""
+    if _is_disk_full(err):
+        return DiskFullError(f"no space left on device writing {path} ({_first_line(err)}){kept}. Free space on "
+                             f"that filesystem (or move the run folder to another one) and run the same command "
+                             f"again to resume")
+    return CheckpointError(f"cannot write {path} ({_first_line(err)}){kept}. Check that the folder is writable, "
+                           f"then run the same command again")
 
 
 def _sync_folder(folder: Path) -> None:

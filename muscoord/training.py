@@ -40,7 +40,7 @@ from tqdm.auto import tqdm
 
 from muscoord.agent import make_sac, sac_update
 from muscoord.checkpoint import (CheckpointError, load_checkpoint, load_replay_state, remove_stale_temps,
-                                 replay_capacity, replay_state, save_checkpoint, write_atomic)
+                                 replay_capacity, replay_state, save_checkpoint, write_atomic, write_error)
 from muscoord.config import ConfigError, check_choice, load_group
 from muscoord.evaluation import eval_seeds, evaluate, scalars, upper_bound
 from muscoord.loggers import check_logger, close_logger, make_logger
@@ -203,11 +203,17 @@ def write_json_atomic(data: dict, path: Path) -> None:
     write_atomic(Path(path), lambda f: f.write(text))
 
 
-def _write_or_stop(write: Callable[[], None], prefix: str = "") -> None:
+def _write_or_stop(write: Callable[[], None], prefix: str = "", path: Path | None = None) -> None:
     """Run a file write; a full disk or an unwritable file stops the run with a one-line
-    TrainingError (also in train.log) instead of a traceback."""
+    TrainingError (also in train.log) instead of a traceback. `path`: the file a plain
+    write (not one of muscoord.checkpoint's) goes to, named in the error of an OSError."""
     try:
-        write()
+        try:
+            write()
+        except OSError as err:
+            if path is None:
+                raise
+            raise write_error(path, err) from None
     except CheckpointError as err:
         log.error("%s%s", prefix, err)
         raise TrainingError(f"{prefix}{err}") from None
@@ -504,7 +510,7 @@ def _run(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStack, 
                        eval_return_std=ev["return_std"], eval_success_rate=ev["success_rate"],
                        eval_forward_speed=ev["forward_speed_mean"])
             next_eval += cfg.eval.interval
-        metrics.append(row)
+        _write_or_stop(lambda: metrics.append(row), path=metrics.path)  # a full disk: one line, not a traceback
         if logger is not None:
             for key, value in row.items():
                 if key != "frames" and value != "":

@@ -253,6 +253,25 @@ def test_full_disk_during_a_run_stops_it_with_a_clear_word(finished, tmp_path, m
     assert "no space left on device" in (run / "train.log").read_text()
 
 
+def test_full_disk_at_a_metrics_row_stops_the_run_with_a_clear_word(finished, tmp_path, monkeypatch):
+    cfg, _ = finished
+    run = copy_unfinished(finished, tmp_path)
+    (run / "checkpoint.pt").unlink()  # resume from frame 100
+
+    def full_append(self, row):
+        with self.path.open("a") as f:
+            f.write("150,1.0,")  # a torn row, as a full disk leaves it
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(training.MetricsFile, "append", full_append)
+    with pytest.raises(training.TrainingError, match="no space left on device writing .*metrics.csv") as err:
+        training.run_training(cfg, run)
+    assert "\n" not in str(err.value)
+    monkeypatch.undo()
+    assert training.run_training(cfg, run)["total_frames"] == 200  # space again: the torn row goes, it finishes
+    assert metric_frames(run) == [50, 100, 150, 200]
+
+
 def test_full_disk_at_results_json_keeps_the_run_resumable(finished, tmp_path, monkeypatch):
     cfg, _ = finished
     run = copy_unfinished(finished, tmp_path)
