@@ -7,12 +7,16 @@ r_hlty + r_for = 1 + ẋ_d per step; 40 ν_c at ẋ_d = 1 m/s, T = 20 s).
 
 from __future__ import annotations
 
+import csv
+import io
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from muscoord.checkpoint import write_atomic
 from muscoord.config import ConfigError
 
 
@@ -56,13 +60,14 @@ def evaluate(policy, env, episodes: int, deterministic: bool = True) -> dict:
     Returns success_rate (fraction), normalized_return_mean/std, return_mean/std,
     forward_speed_mean (m/s over the steps alive), episode lengths, unstable_episodes
     (ended by an unstable simulation, which also counts as a fall), and per-episode
-    lists `returns`, `successes`.
+    lists (each of length `episodes`, in episode order) `returns`, `successes`,
+    `speeds` (m/s over the steps alive), `lengths` (control steps), `unstable` (bool).
     """
     base = env.base_env
     n_env, max_steps = base.num_envs, base.max_steps
     bound = upper_bound(base.control_hz, float(base.task.episode_seconds), float(base.task.target_velocity))
-    returns, successes, speeds, lengths = [], [], [], []
-    unstable = 0  # episodes ended by an unstable simulation (counted as falls)
+    # per episode; unstable: ended by an unstable simulation (which counts as a fall)
+    returns, successes, speeds, lengths, unstable = [], [], [], [], []
     term_sums = {t: [] for t in base.term_names}
     mode = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
     with torch.no_grad(), set_exploration_type(mode):
@@ -93,7 +98,7 @@ def evaluate(policy, env, episodes: int, deterministic: bool = True) -> dict:
             take = min(n_env, episodes - len(returns))
             returns += ret[:take].tolist()
             successes += (~fell[:take]).tolist()
-            unstable += int(blew_up[:take].sum())
+            unstable += blew_up[:take].tolist()
             speeds += (speed[:take] / steps[:take].clamp(min=1)).tolist()
             lengths += steps[:take].tolist()
             for t in terms:
@@ -108,11 +113,76 @@ def evaluate(policy, env, episodes: int, deterministic: bool = True) -> dict:
         "return_std": float(np.std(r)),
         "forward_speed_mean": float(np.mean(speeds)),
         "episode_length_mean": float(np.mean(lengths)),
-        "unstable_episodes": unstable,
+        "unstable_episodes": int(sum(unstable)),
         "upper_bound": bound,
         "returns": returns,
         "successes": successes,
+        "speeds": speeds,
+        "lengths": lengths,
+        "unstable": unstable,
     }
     for t, values in term_sums.items():
         result[f"term_{t}_mean"] = float(np.mean(values))
     return result
+
+
+# ---------------------------------------------------------------- per-episode scores
+EPISODES_FILE = "episodes.csv"
+EPISODE_COLUMNS = ("policy", "episode", "return", "normalized_return", "success", "forward_speed", "length",
+                   "unstable")
+POLICIES = ("deterministic", "stochastic")
+
+
+def episode_table(result: dict, policy: str = "deterministic") -> list[dict]:
+    """One row per episode of an `evaluate` result, keys EPISODE_COLUMNS: policy, episode (0..n-1),
+    return, normalized_return (return / upper_bound), success (0/1), forward_speed (m/s),
+    length (control steps), unstable (0/1). ValueError for a dict without evaluate's lists."""
+    if policy not in POLICIES:
+        raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
+    lists = ("returns", "successes", "speeds", "lengths", "unstable")
+    lacking = [k for k in lists + ("upper_bound",) if k not in result]
+    if lacking:
+        raise ValueError(f"not a result of muscoord.evaluation.evaluate: no {', '.join(lacking)}")
+    bound = float(result["upper_bound"])
+    return [{"policy": policy, "episode": i, "return": float(ret), "normalized_return": float(ret) / bound,
+             "success": int(bool(ok)), "forward_speed": float(speed), "length": int(length),
+             "unstable": int(bool(blew))}
+            for i, (ret, ok, speed, length, blew) in enumerate(zip(*(result[k] for k in lists)))]
+
+
+def write_episodes(result: dict, path: str | Path, stochastic: dict | None = None) -> None:
+    """Write `path` (a run's episodes.csv): the rows of episode_table(result), then those of the
+    `stochastic` evaluation (same terrains, sampled actions) when given; atomic (temp file +
+    rename: a kill leaves the old file or none, never a partial one)."""
+    rows = episode_table(result) + (episode_table(stochastic, "stochastic") if stochastic is not None else [])
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=EPISODE_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    data = text.getvalue().encode()
+    write_atomic(Path(path), lambda f: f.write(data))
+
+
+def read_episodes(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
+    """{policy: {column: array [episodes]}} of an episodes.csv (columns after policy, episode;
+    success and unstable as bool, length as int). ValueError naming the file when a column
+    is missing or a value is not a number."""
+    path = Path(path)
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        lacking = [c for c in EPISODE_COLUMNS if c not in (reader.fieldnames or [])]
+        if lacking:
+            raise ValueError(f"{path}: not an episodes file (no column {', '.join(lacking)})")
+        rows = list(reader)
+    out = {}
+    for policy in dict.fromkeys(r["policy"] for r in rows):
+        mine = [r for r in rows if r["policy"] == policy]
+        try:
+            table = {c: np.array([float(r[c]) for r in mine]) for c in EPISODE_COLUMNS[2:]}
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{path}: a value of policy {policy!r} is not a number ({err})") from None
+        for c in ("success", "unstable"):
+            table[c] = table[c].astype(bool)
+        table["length"] = table["length"].astype(int)
+        out[policy] = table
+    return out

@@ -1,10 +1,11 @@
 """Report a sweep: `python -m runners.report outputs/sweeps [more dirs ...] [--out DIR]`.
 
 Collects every training run (a folder with a run's config.yaml) at any depth below the
-given folders and writes tables (Markdown, LaTeX, CSV), robust statistics, learning
-curves and the list of missing, failed, crashed-at-start and corrupt runs (metrics.csv
-frames that repeat or go back) into DIR (default <first dir>/report); DIR/README.md says
-how to read them. Exit code 2 when a folder is absent or holds no run.
+given folders and writes tables (Markdown, LaTeX, CSV), robust statistics, rliable's
+aggregate and performance-profile figures, the final scores for rliable (scores.npz) and
+marl-eval (marl_eval.json), learning curves and the list of missing, failed,
+crashed-at-start and corrupt runs (metrics.csv frames that repeat or go back) into DIR
+(default <first dir>/report); DIR/README.md says how to read them. Exit code 2 when a folder is absent or holds no run.
 """
 
 from __future__ import annotations

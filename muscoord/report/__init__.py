@@ -9,7 +9,10 @@ missing grid points, missing.md), tables (pooled mean ± std and success tables)
 stats (IQM, bootstrap CIs, probability of improvement), robust (those per cell ->
 statistics.md/.csv), budget (success, return, speed at budget fractions, AUC, frames to
 80 % success -> budget.md/.csv), body (the main body of a task, body mass in kg), mass
-(body-mass sensitivity page), curves (learning-curve figures), build (the report folder).
+(body-mass sensitivity page), curves (learning-curve figures), scores (final scores per
+run -> scores.npz for rliable, marl_eval.json), aggregates (rliable's median, IQM, mean,
+optimality gap and performance profiles with stratified-bootstrap CIs -> aggregates.csv),
+aggregate_figures (their figures), build (the report folder).
 """
 
 from muscoord.report.build import NoRunsError, Summary, build_report

@@ -1,7 +1,8 @@
 """Write the report folder of a set of runs: build_report(dirs, out) -> Summary.
 
 Files: README.md, runs.csv, tables.md/.tex, success_rate.csv, normalized_return.csv,
-statistics.md/.csv, budget.md/.csv, curves_<task>.png/.pdf, missing.md, and
+statistics.md/.csv, budget.md/.csv, curves_<task>.png/.pdf, scores.npz, marl_eval.json,
+aggregates.csv, aggregates_<task>.png/.pdf, profiles_<task>.png/.pdf, missing.md, and
 mass_sensitivity.md/.png/.pdf where body mass varies (see README_TEXT). Everything but
 runs.csv, missing.md's run list and the mass page uses the main-body runs (body.py).
 """
@@ -12,7 +13,7 @@ import csv
 from dataclasses import dataclass
 from pathlib import Path
 
-from muscoord.report import body, budget, curves, grid, mass, robust, tables
+from muscoord.report import aggregate_figures, aggregates, body, budget, curves, grid, mass, robust, scores, tables
 from muscoord.report.collect import CrashedFolder, Run, scan
 
 IDENTITY = ["task", "freq", "obs", "controller", "seed", "total_frames", "density", "mass_scale"]
@@ -91,6 +92,10 @@ README_TEXT = """\
 | `budget.md`, `budget.csv` | budget-aware comparison per cell: success (%) · forward speed and normalized return at 25 %, 50 %, 100 % of the budget, final stochastic-policy success beside the deterministic one, AUC of the normalized-return curve, frames to 80 % success; mean over seeds [95% bootstrap CI] |
 | `mass_sensitivity.md`, `.png`, `.pdf` | only when runs of one (task, freq, condition) differ in body mass: final success (%) and frames to 80 % success vs body mass (kg), one line per controller, mean over seeds, bars min–max |
 | `curves_<task>.png`, `.pdf` | learning curves: eval normalized return vs frames, mean over seeds, shaded min–max across seeds |
+| `aggregates_<task>.png`, `.pdf`, `aggregates.csv` | rliable's interval estimates of the final normalized return and success rate: median, IQM, mean, optimality gap (γ = 1) over runs and cells (freq, condition), 95% stratified-bootstrap CIs |
+| `profiles_<task>.png`, `.pdf` | rliable's performance profiles: fraction of runs (seed × cell) with final score > τ, 95% CIs |
+| `scores.npz` | per metric and controller, the final scores [seeds × cells] (NaN: no finished run), with `cells`, `seeds`, `controllers`, `metrics`: rliable's input (see below) |
+| `marl_eval.json` | marl-eval's raw-data json: {task: {"<freq>hz_<condition>": {controller: {"seed_<k>": {"step_<i>": {...}, "absolute_metrics": {...}}}}}} |
 | `missing.md` | runs not counted as finished (status, last frame, why) and grid points with no run folder |
 | `runs.csv` | one row per run folder: identity (with `density`, `mass_scale`), status (see below), last frame, error, problem, results.json fields (`success_rate` a fraction 0..1, as in results.json), path |
 
@@ -132,6 +137,20 @@ README_TEXT = """\
   over frames from the first to the last evaluation, divided by that span (the curve's mean
   height, normalized-return units; one evaluation: its value). A cell: mean over seeds
   (frames: median) with a 95% percentile bootstrap CI over seeds where ≥ 2 seeds have it.
+- scores.npz: key `<metric>/<controller>` ([seeds × cells], row i = seed `seeds[i]`, column j =
+  cell `cells[j]` = "<task>/<freq>hz/<condition>", in table order); metrics success_rate
+  (a fraction 0..1), normalized_return, return, forward_speed, episode_length and, where
+  runs have them, stochastic_success_rate / _normalized_return / _forward_speed.
+  `muscoord.report.scores.load(path).complete(metric)` gives rliable's {controller:
+  [runs × cells]} without NaN (cells every controller finished, seeds finished in all of them).
+- rliable figures (aggregates_, profiles_): per task, over the cells where every
+  controller has a finished run (the figure names the cells and runs); median and mean:
+  of the per-cell means over seeds; IQM and optimality gap: over all runs' scores; CIs:
+  each cell's seeds resampled on their own, percentile intervals (numpy, held to rliable
+  by tests/test_scores.py).
+- marl_eval.json: steps are the evaluations during training (metrics.csv, one value each:
+  that evaluation's mean), absolute_metrics the final evaluation per episode (episodes.csv;
+  runs without one: the single mean of results.json).
 """
 
 
@@ -192,6 +211,14 @@ def build_report(dirs: list[str | Path], out: str | Path | None = None) -> Summa
     for task in grid.tasks(main):  # a corrupt run's frames are out of order: no curve of it
         curves.plot_task([r for r in main if r.task == task and r.corrupt is None], out / f"curves_{task}")
     mass.write(runs, out)
+    final_scores = scores.collect_scores(main)
+    scores.write_npz(final_scores, out / "scores.npz")
+    scores.write_marl_eval(main, out / "marl_eval.json")
+    aggregate_rows = aggregates.rows(final_scores)
+    aggregates.write_csv(aggregate_rows, out / "aggregates.csv")
+    for task in grid.tasks(main):
+        aggregate_figures.plot_intervals(aggregate_rows, final_scores, task, out / f"aggregates_{task}")
+        aggregate_figures.plot_profiles(final_scores, task, out / f"profiles_{task}")
     (out / "missing.md").write_text(grid.missing_markdown(runs, main, unknown))
     (out / "README.md").write_text(readme(runs, summary, dirs, main, unknown))
     return summary

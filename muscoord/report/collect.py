@@ -1,7 +1,8 @@
 """Find and load training runs: every folder below the given ones with a run's config.yaml.
 
 A run folder (written by `muscoord.training`) holds config.yaml and metrics.csv, and
-results.json once finished. A folder is taken as a run when its config.yaml names
+results.json once finished (newer runs: episodes.csv beside it, the final evaluation per
+episode; `Run.episodes`). A folder is taken as a run when its config.yaml names
 task.name, controller.tag, obs.name, freq and seed (wandb's and hydra's own
 config.yaml files do not); folders below a run and hidden folders are not searched.
 A run that crashed at start is found too (status `crashed`): a folder with .hydra/,
@@ -29,6 +30,8 @@ from pathlib import Path
 from typing import NamedTuple
 
 from omegaconf import OmegaConf
+
+from muscoord.evaluation import EPISODES_FILE, read_episodes
 
 CONFIG, METRICS, RESULTS, LOG = "config.yaml", "metrics.csv", "results.json", "train.log"
 CHECKPOINT, HYDRA = "checkpoint.pt", ".hydra"
@@ -68,6 +71,9 @@ class Run:
     evals: list[EvalPoint] = field(default_factory=list)  # every evaluation row, in file order
     crashed: str | None = None               # why it counts as crashed at start, if it does
     corrupt: str | None = None               # what is wrong with its metrics.csv, if anything
+    # episodes.csv: {policy: {column: array [episodes]}} (muscoord.evaluation.read_episodes); None without
+    episodes: dict | None = None
+    episodes_error: str | None = None        # why an episodes.csv present could not be read
 
     @property
     def finished(self) -> bool:
@@ -241,6 +247,11 @@ def load_run(folder: Path) -> Run | CrashedFolder | None:
             run.results = json.loads((folder / RESULTS).read_text())
         except json.JSONDecodeError as err:
             run.error = f"unreadable {RESULTS}: {err}"
+    if (folder / EPISODES_FILE).exists():
+        try:
+            run.episodes = read_episodes(folder / EPISODES_FILE)
+        except (OSError, ValueError, csv.Error) as err:
+            run.episodes_error = f"unreadable {EPISODES_FILE}: {err}"
     run.last_frame, run.curve, run.evals, run.corrupt = read_metrics(folder / METRICS)
     if run.crashed is None and run.results is None and run.last_frame is None:
         run.crashed = f"crashed at start (or just started): config.yaml but no {METRICS} rows"

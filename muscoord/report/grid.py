@@ -156,6 +156,10 @@ def warning_lines(runs: list[Run]) -> list[str]:
         out.append(f"{len(blown)} run(s) had final-evaluation episodes ended by an unstable simulation "
                    "(counted as falls): " + ", ".join(f"`{r.path}` ({r.results['unstable_episodes']} of "
                                                       f"{r.results['episodes']})" for r in blown))
+    unread = [r for r in runs if r.episodes_error]
+    if unread:
+        out.append(f"{len(unread)} run(s) with an unreadable episodes.csv (marl_eval.json takes their results.json "
+                   "means instead): " + ", ".join(f"`{r.path}` ({r.episodes_error})" for r in unread))
     if len(budgets(runs)) > 1:
         out.append(f"runs have different training budgets (total_frames {', '.join(map(str, budgets(runs)))}); "
                    "the tables pool them: see runs.csv")

@@ -2,12 +2,14 @@
 statistical precipice"): interquartile mean, stratified bootstrap CIs, probability of
 improvement. Plain numpy, deterministic for a given `seed`.
 
-Why not `rliable`: rliable 1.2 requires arch (which pulls pandas and statsmodels),
-seaborn and pandas; none are installed here nor dependencies of muscoord, pandas is
-deliberately absent, and the three statistics below are a few lines each. The
-definitions follow rliable's: IQM = scipy.stats.trim_mean(x, 0.25) (drop
-floor(n/4) scores at each end), percentile bootstrap CIs, and
-P(X > Y) = P(x > y) + P(x = y) / 2 over all pairs of one score of each.
+Why not call `rliable`: rliable 1.2 requires arch (which pulls pandas and statsmodels),
+seaborn and pandas, and bootstraps one resample at a time in Python; these few lines
+vectorize the resamples and allow cells with unequal seed counts. The definitions are
+rliable's: IQM = scipy.stats.trim_mean(x, 0.25) (drop floor(n/4) scores at each end),
+percentile bootstrap CIs, P(X > Y) = P(x > y) + P(x = y) / 2 over all pairs of one
+score of each; tests/test_scores.py checks them against rliable itself (the optional
+extra `muscoord[stats]`, which CI installs). aggregates.py adds rliable's median, mean,
+optimality gap and performance profiles.
 
     iqm(x)                                      # scalar
     bootstrap_ci([x_stratum1, ...], iqm)        # (low, high): resample within each stratum
@@ -37,7 +39,8 @@ def _resample(x: np.ndarray, reps: int, rng: np.random.Generator) -> np.ndarray:
     return x[rng.integers(0, len(x), size=(reps, len(x)))]
 
 
-def _interval(samples: np.ndarray, level: float, method: str = "linear") -> tuple[float, float]:
+def percentile_interval(samples: np.ndarray, level: float = LEVEL, method: str = "linear") -> tuple[float, float]:
+    """The central `level` percentile interval of bootstrap samples [reps] (np.quantile's `method`)."""
     alpha = (1 - level) / 2
     low, high = np.quantile(samples, [alpha, 1 - alpha], method=method)
     return float(low), float(high)
@@ -53,7 +56,7 @@ def bootstrap_ci(strata, statistic=iqm, reps: int = REPS, level: float = LEVEL,
     """
     rng = np.random.default_rng(seed)
     samples = np.concatenate([_resample(x, reps, rng) for x in strata], axis=1)
-    return _interval(statistic(samples, axis=-1), level, method)
+    return percentile_interval(statistic(samples, axis=-1), level, method)
 
 
 def _poi(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -76,4 +79,4 @@ def poi_ci(pairs, reps: int = REPS, level: float = LEVEL, seed: int = 0) -> tupl
     """Percentile CI of mean_poi, resampling x and y independently within each stratum."""
     rng = np.random.default_rng(seed)
     per_stratum = [_poi(_resample(x, reps, rng), _resample(y, reps, rng)) for x, y in pairs]
-    return _interval(np.mean(per_stratum, axis=0), level)
+    return percentile_interval(np.mean(per_stratum, axis=0), level)
