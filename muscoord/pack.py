@@ -47,24 +47,24 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf, open_dict
 from torchrl.envs import RewardSum
+from tqdm.auto import tqdm
 
 from muscoord.agent import LOSS_KEYS
 from muscoord.checkpoint import (CheckpointError, load_checkpoint, remove_stale_temps, replay_capacity,
                                  save_checkpoint, write_atomic)
-from muscoord.config import ConfigError
+from muscoord.config import ConfigError, check_choice
 from muscoord.evaluation import eval_seeds, evaluate, scalars, upper_bound
 from muscoord.loggers import close_logger, make_logger
 from muscoord.make import build_env
 from muscoord.metrics import MetricsFile
 from muscoord.mirror import mirror_indices
-from muscoord.packed_sac import PackedReplay, PackedSAC, check_seeds
+from muscoord.packed_sac import PRECISIONS, PackedReplay, PackedSAC, check_seeds
 from muscoord.provenance import provenance
 from muscoord.runlock import LOCK, RunLock, not_writable
 from muscoord.stopping import RunStopped, StopSignals
 from muscoord.training import (CHECKPOINT, CONFIG, METRICS, PROGRESS_SECONDS_LOG, PROGRESS_SECONDS_TTY, RESULTS,
                                EpisodeTermSums, TrainingError, _check_writable, _finished_run, identity,
                                metric_columns, resolve_device, validate, write_json_atomic)
-from tqdm.auto import tqdm
 
 PACK_LOG = "muscoord.pack"
 log = logging.getLogger(PACK_LOG)
@@ -72,7 +72,6 @@ log = logging.getLogger(PACK_LOG)
 METRICS_INTERVAL = 50  # frames per metrics.csv row when the config has no metrics_interval
 # Keys a pack checkpoint must hold to go on training from it.
 RESUME_KEYS = ("frames", "wall_time_s", "packed_sac", "train_episodes")
-FIELDS = ("observation", "action", "reward", "next_observation", "terminated")  # PackedReplay's fields
 
 
 # ---------------------------------------------------------------------------- members
@@ -175,6 +174,7 @@ def check_pack(cfg: DictConfig, seeds, run_dirs) -> tuple[list[int], list[Path]]
         raise ConfigError(f"num_envs={cfg.num_envs}: a pack runs one env per member; num_envs is for solo runs "
                           f"(use num_envs=1 with seeds)")
     metrics_interval(cfg)
+    check_choice("algo.precision", str(cfg.algo.get("precision", "fp32")), PRECISIONS)
     return seeds, run_dirs
 
 
@@ -187,6 +187,7 @@ def plan(cfg: DictConfig, seeds, run_dirs) -> tuple[list[tuple[int, DictConfig, 
     for seed, run_dir in zip(seeds, run_dirs):
         member_cfg = member_config(cfg, seed)
         validate(member_cfg)
+        eval_seeds(seed, int(member_cfg.eval.seed_offset))  # its evaluation terrains are no one's training ones
         try:
             results = _finished_run(member_cfg, run_dir)
         except ConfigError as err:
@@ -372,9 +373,13 @@ def _train_members(members: list[Member], device, cleanup: ExitStack, on_accept)
     pack = Pack(cfg=cfg, members=members, env=env, eval_env=eval_env, sac=sac, replay=replay, mirror=mirror,
                 bound=upper_bound(base.control_hz, float(cfg.task.episode_seconds), float(cfg.task.target_velocity)),
                 body_mass=float(base.body.model.body_mass.sum()), terms=list(base.term_names))
-    for m in members:
+    checkpoints = []
+    for m in members:  # every member's checkpoint read before any member's folder is written
         with working_for(m):
-            _open_member(pack, m, cleanup)
+            checkpoints.append(read_checkpoint(m))
+    for m, loaded in zip(members, checkpoints):
+        with working_for(m):
+            _open_member(pack, m, loaded, cleanup)
     if on_accept is not None:
         on_accept()
     for m in members:
@@ -412,8 +417,31 @@ def build_pack(cfg: DictConfig, seeds: list[int], device) -> tuple:
     return env, eval_env, sac, replay, mirror
 
 
-def _open_member(pack: Pack, m: Member, cleanup: ExitStack) -> None:
-    """Write config.yaml (once), resume from the checkpoint, open metrics.csv and the logger."""
+def read_checkpoint(m: Member) -> tuple[dict, str] | None:
+    """(state, file name) of member m's newest readable checkpoint (checkpoint.pt, else
+    checkpoint.prev.pt, said in its log), None for a fresh run. Read-only. A solo run's
+    checkpoint is a ConfigError: the solo loop goes on from it, not a pack."""
+    required = RESUME_KEYS + (("replay",) if m.cfg.checkpoint.replay_buffer else ())
+    try:
+        loaded = load_checkpoint(m.run_dir / CHECKPOINT, ("frames",), map_location="cpu")
+    except CheckpointError as err:
+        m.log.error("%s", err)
+        raise TrainingError(f"seed {m.seed}: {err}") from None
+    if loaded is None:
+        return None
+    state, used = loaded
+    if "sac" in state and "packed_sac" not in state:
+        raise ConfigError(f"{m.run_dir} holds a solo run's checkpoint (frame {state['frames']}); finish it solo "
+                          f"(seed={m.seed}, without seeds) or move the folder away to train seed {m.seed} in a pack")
+    missing = [key for key in required if key not in state]
+    if missing:
+        raise TrainingError(f"seed {m.seed}: {m.run_dir / used.name} lacks {', '.join(map(repr, missing))} "
+                            f"(frame {state['frames']}); delete it to train seed {m.seed} again from frame 0")
+    return state, used.name
+
+
+def _open_member(pack: Pack, m: Member, loaded, cleanup: ExitStack) -> None:
+    """Write config.yaml (once), resume from the checkpoint read, open metrics.csv and the logger."""
     config_path = m.run_dir / CONFIG
     if not config_path.exists():
         saved = {**OmegaConf.to_container(m.cfg, resolve=True), "provenance": provenance()}
@@ -421,12 +449,6 @@ def _open_member(pack: Pack, m: Member, cleanup: ExitStack) -> None:
         _write_or_stop(m, lambda: write_atomic(config_path, lambda f: f.write(text)))
     m.metrics = MetricsFile(m.run_dir / METRICS, metric_columns(pack.terms))
     remove_stale_temps(m.run_dir)  # this process holds the folder's lock
-    required = RESUME_KEYS + (("replay",) if m.cfg.checkpoint.replay_buffer else ())
-    try:
-        loaded = load_checkpoint(m.run_dir / CHECKPOINT, required, map_location="cpu")
-    except CheckpointError as err:
-        m.log.error("%s", err)
-        raise TrainingError(f"seed {m.seed}: {err}") from None
     wall = 0.0
     if loaded is not None:
         state, used = loaded
@@ -436,9 +458,9 @@ def _open_member(pack: Pack, m: Member, cleanup: ExitStack) -> None:
         pack.env.base_env._episode[m.index] = int(state["train_episodes"])
         m.frames, wall = int(state["frames"]), float(state["wall_time_s"])
         m.checked = m.frames
-        m.last_ckpt_frames, m.latest_readable = m.frames, used.name == CHECKPOINT
+        m.last_ckpt_frames, m.latest_readable = m.frames, used == CHECKPOINT
         m.metrics.truncate_after(m.frames)
-        m.log.info("resuming %s from frame %d (%s)", m.run_dir, m.frames, used.name)
+        m.log.info("resuming %s from frame %d (%s)", m.run_dir, m.frames, used)
     elif m.metrics.path.exists():
         m.metrics.truncate_after(0)
     m.start = time.perf_counter() - wall
@@ -641,3 +663,16 @@ def _progress_bar(pack: Pack):
     name = f"{cfg.run_group}-seeds" + "-".join(str(m.seed) for m in pack.members)
     return tqdm(total=left, disable=not cfg.progress, unit="frame", desc=name, dynamic_ncols=True,
                 mininterval=interval)
+
+
+# ---------------------------------------------------------------------------- reading a member back
+def member_policy(algo, state: dict, device="cpu"):
+    """The policy of a pack member's checkpoint (`state["packed_sac"]`, its `member_state`):
+    a TorchRL actor reading "observation", as `training.load_policy` returns for a solo run."""
+    member = state["packed_sac"]
+    sizes = member["sizes"]
+    sac = PackedSAC(algo, seeds=[member["seed"]], obs_dim=sizes["obs_dim"], action_dim=sizes["action_dim"],
+                    gamma=float(algo.gamma), device=device)
+    sac.load_member_state(0, member)
+    return sac.member_policy(0)
+

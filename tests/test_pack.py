@@ -118,6 +118,20 @@ def test_every_member_leaves_the_files_of_its_solo_run(packs):
         assert f"member {1 - index}" not in log
 
 
+def test_a_members_checkpoint_gives_back_its_policy(packs):
+    """member_policy(checkpoint) acts as the member's policy did: the final evaluation again."""
+    from muscoord.evaluation import eval_seeds, evaluate
+    from muscoord.make import build_env
+
+    run = packs["first"][0] / "seed1"
+    cfg = OmegaConf.load(run / "config.yaml")
+    policy = packing.member_policy(cfg.algo, torch.load(run / "checkpoint.pt", weights_only=False))
+    env = build_env(cfg, num_envs=int(cfg.eval.episodes), seed=eval_seeds(1, int(cfg.eval.seed_offset)).final)
+    again = evaluate(policy, env, int(cfg.eval.final_episodes))
+    results = json.loads((run / "results.json").read_text())
+    assert again["returns"] and again["return_mean"] == pytest.approx(results["return_mean"], rel=1e-6)
+
+
 # ---------------------------------------------------------------------------- independence
 def test_a_member_does_not_depend_on_its_pack(packs):
     alone = packs["alone"][0] / "seed3"
@@ -245,6 +259,18 @@ def test_a_member_of_another_config_refuses_the_whole_pack(tmp_path):
     with pytest.raises(ConfigError, match=r"nothing was written: seed 2: .*algo\.lr: 0\.001 -> 0\.0003"):
         train(tmp_path, [1, 2])
     assert snapshot(tmp_path) == before and not (tmp_path / "seed1").exists()
+
+
+def test_a_solo_runs_checkpoint_is_not_taken_over_by_a_pack(tmp_path):
+    solo = tmp_path / "seed2"
+    solo.mkdir()
+    OmegaConf.save(packing.member_config(cfg_of(*PACK), 2), solo / "config.yaml", resolve=True)
+    torch.save({"sac": {}, "frames": 100, "wall_time_s": 1.0}, solo / "checkpoint.pt")
+    before = snapshot(solo)
+    with pytest.raises(ConfigError, match="seed2 holds a solo run's checkpoint .frame 100.; finish it solo"):
+        train(tmp_path, [1, 2])
+    assert not (tmp_path / "seed1").exists()
+    assert {k: v for k, v in snapshot(solo).items() if k not in ("run.lock", "train.log")} == before
 
 
 def test_a_member_folder_in_use_refuses_the_pack(tmp_path):
