@@ -37,7 +37,7 @@ def _save(fig, out: Path) -> list[Path]:
 def _what(s: Scores, metric: str, task: str) -> tuple[list[int], list[str], str]:
     keep, ctrls = aggregates.common_cells(s, metric, task)
     runs = {c: int(np.isfinite(s.scores[metric][c][:, keep]).sum()) for c in ctrls}
-    note = f"{len(keep)} cells; runs " + ", ".join(f"{grid.label(c)} {n}" for c, n in runs.items())
+    note = f"{len(keep)} cell{'s' * (len(keep) != 1)}; runs " + ", ".join(f"{grid.label(c)} {n}" for c, n in runs.items())
     return keep, ctrls, note
 
 
