@@ -328,6 +328,20 @@ def test_biped_members_store_every_transition_mirrored(tmp_path):
         assert not torch.equal(f["observation"][1::2], f["observation"][0::2])
 
 
+def test_each_member_has_its_own_logger_and_one_bar_covers_the_pack(tmp_path, capsys):
+    """logger=csv: TorchRL's CSV logs of each member in its own folder, under its own run name;
+    the progress bar counts the frames of every member, and into a log redraws rarely."""
+    train(tmp_path, [0, 1], "logger=csv", "progress=true", "eval.final_stochastic=false")
+    for seed in (0, 1):
+        scalars = tmp_path / f"seed{seed}" / "csv" / f"monoped-nominal-20hz-mc-s{seed}" / "scalars"
+        assert len((scalars / "fps.csv").read_text().splitlines()) == 6
+        final = json.loads((tmp_path / f"seed{seed}" / "results.json").read_text())["success_rate"]
+        assert (scalars / "final" / "success_rate.csv").read_text().splitlines() == [f"300,{final}"]
+    err = capsys.readouterr().err
+    assert "monoped-nominal-20hz-mc-seeds0-1" in err and "600/600" in err
+    assert 1 <= err.count("frame/s") <= 3, err
+
+
 # ---------------------------------------------------------------------------- kill -9
 KILLABLE = textwrap.dedent("""
     import sys, torch
