@@ -5,9 +5,11 @@
 - `filmstrip`: rendered frames of a gait with the control periods shaded beneath.
 - `write_video`: an MP4 (GIF without ffmpeg) of an episode, from the substep poses.
 
-Rendering is offscreen through MuJoCo's `Renderer`: set `MUJOCO_GL=egl` (libegl1, with
-Mesa's software EGL where there is no GPU) or `MUJOCO_GL=osmesa` (libosmesa6).
-`renderer_available()` says why not when it cannot render.
+Frames come from `muscoord.rendering.FrameRenderer`, the renderer behind `LeggedEnv.render`
+and the Gymnasium env's `render()`, here drawing the recorded 600 Hz poses: set
+`MUJOCO_GL=egl` (libegl1, with Mesa's software EGL where there is no GPU) or
+`MUJOCO_GL=osmesa` (libosmesa6). `muscoord.rendering.renderer_problem()` says why not
+when it cannot render.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
+
+from muscoord.rendering import HEIGHT, WIDTH, FrameRenderer  # noqa: E402
 
 
 @dataclass
@@ -125,31 +129,16 @@ def impedance_figure(ep: Episode, joints, pairs, title: str = ""):
     return fig
 
 
-def renderer_available() -> tuple[bool, str]:
-    """(True, '') when MuJoCo can render offscreen here, else (False, why)."""
-    if not os.environ.get("MUJOCO_GL"):
-        return False, "MUJOCO_GL is not set (use MUJOCO_GL=egl or osmesa)"
+def render_frames(ep: Episode, indices, height: int = HEIGHT, width: int = WIDTH) -> list[np.ndarray]:
+    """RGB frames uint8 [H, W, 3] of the substep poses at `indices`, from the tracking camera.
+
+    Raises `muscoord.rendering.RendererUnavailable` (one line) without an offscreen GL backend.
+    """
+    renderer = FrameRenderer(ep.model, height, width)
     try:
-        m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
-        with mujoco.Renderer(m, 8, 8) as r:
-            r.update_scene(mujoco.MjData(m))
-            r.render()
-    except Exception as err:  # the GL backend raises many kinds of errors
-        return False, f"MUJOCO_GL={os.environ['MUJOCO_GL']} cannot render: {type(err).__name__}: {err}"
-    return True, ""
-
-
-def render_frames(ep: Episode, indices, height: int = 240, width: int = 320) -> list[np.ndarray]:
-    """RGB frames [H, W, 3] of the substep poses at `indices`, from the tracking camera."""
-    data = mujoco.MjData(ep.model)
-    frames = []
-    with mujoco.Renderer(ep.model, height, width) as renderer:
-        for i in indices:
-            data.qpos[:] = ep.qpos[i]
-            mujoco.mj_forward(ep.model, data)
-            renderer.update_scene(data, camera="track")
-            frames.append(renderer.render().copy())
-    return frames
+        return [renderer.frame(ep.model, ep.qpos[i]) for i in indices]
+    finally:
+        renderer.close()
 
 
 def filmstrip(ep: Episode, seconds: float = 1.0, frames: int = 8):

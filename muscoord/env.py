@@ -184,6 +184,7 @@ class LeggedEnv(EnvBase):
             side: [i for i, j in enumerate(self.joints) if j.endswith(side)]
             for side in ("left", "right")
         }
+        self._frame_renderer = None  # render(): made on the first call
         self._make_specs()
 
     # ------------------------------------------------------------------ specs
@@ -335,6 +336,28 @@ class LeggedEnv(EnvBase):
         if self.record_substeps:
             out["substeps"] = self.observation_spec["substeps"].zero()
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+    # ------------------------------------------------------------------ render
+    def render(self, height: int = 240, width: int = 320) -> np.ndarray:
+        """Frames uint8 [num_envs, height, width, 3] of every env's current pose and terrain.
+
+        From each body's tracking side camera, through `muscoord.rendering.FrameRenderer`
+        (the renderer of the Gymnasium env and of `runners.analyze` too). TorchRL's
+        `PixelRenderTransform` calls it to put `pixels` in each step, for `VideoRecorder`.
+        Without an offscreen GL backend it raises `muscoord.rendering.RendererUnavailable`
+        (a ConfigError) naming MUJOCO_GL=egl|osmesa and the system package to install.
+        """
+        from muscoord.rendering import FrameRenderer
+
+        renderer = self._frame_renderer
+        if renderer is None or (renderer.height, renderer.width) != (height, width):
+            if renderer is not None:
+                renderer.close()
+            renderer = self._frame_renderer = FrameRenderer(self.body.model, height, width)
+        frames = np.empty((self.num_envs, renderer.height, renderer.width, 3), dtype=np.uint8)
+        for i, model in enumerate(self.models):
+            renderer.frame(model, self._qpos[i], out=frames[i])
+        return frames
 
     # ------------------------------------------------------------------ step
     # The step is the hot path: at 20 Hz it runs every 30 substeps (~0.7 ms of physics),

@@ -6,8 +6,9 @@ Writes to <first run>/analysis/ (or out=):
 - impedance.png: θ(t) against θ_eq(t) at 600 Hz with k(t) beneath (first run, uneven ground);
 - filmstrip.png: rendered gait frames with the control periods shaded;
 - episode.mp4 (or .gif): a video of that episode.
-Rendering needs MUJOCO_GL=egl (or osmesa); without it the plots are still made and the
-command says why the filmstrip and video were skipped.
+Rendering (muscoord.rendering, as LeggedEnv.render) needs MUJOCO_GL=egl (libegl1) or
+MUJOCO_GL=osmesa (libosmesa6); without it the plots are still made and the command says,
+in one line, why the filmstrip and video were skipped.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ def main(argv=None) -> list[str]:
     from muscoord import analysis
     from muscoord.evaluation import eval_seeds
     from muscoord.make import build_env
+    from muscoord.rendering import renderer_problem
 
     out = Path(args.get("out", runs[0] / "analysis"))
     out.mkdir(parents=True, exist_ok=True)
@@ -67,8 +69,8 @@ def main(argv=None) -> list[str]:
     fig.savefig(written[-1], dpi=120)
     plt.close(fig)
 
-    ok, why = analysis.renderer_available()
-    if ok:
+    why = renderer_problem()  # the renderer of LeggedEnv.render, on the recorded poses
+    if not why:
         fig = analysis.filmstrip(ep, seconds=min(2.0, ep.t[-1]))
         written.append(str(out / "filmstrip.png"))
         fig.savefig(written[-1], dpi=110)

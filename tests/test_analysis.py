@@ -40,12 +40,15 @@ def test_figures_without_a_renderer(trained_run, tmp_path):
     for name in ("velocity_flat.png", "impedance.png"):
         assert (tmp_path / name).stat().st_size > 10_000, name
     assert not (tmp_path / "filmstrip.png").exists()
-    assert "filmstrip and video skipped: MUJOCO_GL is not set" in proc.stderr
+    skipped = [line for line in proc.stderr.splitlines() if "filmstrip and video skipped" in line]
+    assert len(skipped) == 1 and "MUJOCO_GL is not set" in skipped[0], proc.stderr[-2000:]
+    assert "MUJOCO_GL=egl (system package libegl1)" in skipped[0] and "libosmesa6" in skipped[0]
+    assert "Traceback" not in proc.stderr
 
 
 def test_filmstrip_and_video_with_egl(trained_run, tmp_path):
-    probe = subprocess.run([sys.executable, "-c", "from muscoord.analysis import renderer_available as r; "
-                            "import sys; ok, why = r(); print(why); sys.exit(0 if ok else 1)"],
+    probe = subprocess.run([sys.executable, "-c", "from muscoord.rendering import renderer_problem as r; "
+                            "import sys; why = r(); print(why); sys.exit(1 if why else 0)"],
                            env={**os.environ, "MUJOCO_GL": "egl"}, capture_output=True, text=True, timeout=120)
     if probe.returncode != 0:
         pytest.skip(f"no EGL renderer here: {probe.stdout.strip()}")
