@@ -178,6 +178,30 @@ def check_pack(cfg: DictConfig, seeds, run_dirs) -> tuple[list[int], list[Path]]
     return seeds, run_dirs
 
 
+def command_line_seeds(cfg: DictConfig, override_keys) -> list[int] | None:
+    """The seeds of `seeds=[...]` (runners.train), None for a solo run (seeds: null), or
+    ConfigError: a bad list (empty, repeated, not integers) or seeds together with `seed=`."""
+    seeds = cfg.get("seeds", None)
+    if seeds is None:
+        return None
+    if "seed" in override_keys:
+        raise ConfigError(f"seeds={_plain(seeds)} and seed={cfg.seed} given together: a pack trains the seeds of "
+                          f"seeds=[...], a solo run the one of seed=N; give one of them")
+    return check_seeds(_plain(seeds))
+
+
+def _plain(value):
+    return OmegaConf.to_container(value) if OmegaConf.is_config(value) else value
+
+
+def pack_folders(run_dir: Path, seeds: list[int]) -> tuple[Path, list[Path]]:
+    """(the pack's own folder, each member's folder) beside Hydra's run dir (.../seed<s>):
+    members in the solo folders .../seed<s_k>, the pack in .../seeds<s_0>-<s_1>-...
+    (Hydra's record of the launch and pack.log, every member's lines)."""
+    parent = Path(run_dir).parent
+    return parent / ("seeds" + "-".join(str(s) for s in seeds)), [parent / f"seed{s}" for s in seeds]
+
+
 def plan(cfg: DictConfig, seeds, run_dirs) -> tuple[list[tuple[int, DictConfig, Path]], dict[int, dict]]:
     """Read-only: ([(seed, config, folder)] of the members to train, {seed: results} of the
     complete ones). Every member's config is validated and every folder checked before any

@@ -291,6 +291,20 @@ def test_bad_seeds_are_refused_before_any_folder(tmp_path, seeds, words):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_command_line_seeds_and_folders():
+    cfg = OmegaConf.create({"seed": 0, "seeds": [4, 2]})
+    assert packing.command_line_seeds(cfg, {"seeds", "freq"}) == [4, 2]
+    assert packing.command_line_seeds(OmegaConf.create({"seed": 3, "seeds": None}), {"seed"}) is None
+    with pytest.raises(ConfigError, match=r"seeds=\[4, 2\] and seed=0 given together"):
+        packing.command_line_seeds(cfg, {"seeds", "seed"})
+    for bad, word in (([], "empty"), ([1, 1], "repeats"), (["a"], "'a'"), (3, "must be a list")):
+        with pytest.raises(ConfigError, match=word):
+            packing.command_line_seeds(OmegaConf.create({"seed": 0, "seeds": bad}), {"seeds"})
+    pack_dir, members = packing.pack_folders(Path("/r/monoped/nominal/5hz/mc/seed0"), [4, 2])
+    assert pack_dir == Path("/r/monoped/nominal/5hz/mc/seeds4-2")
+    assert members == [Path("/r/monoped/nominal/5hz/mc/seed4"), Path("/r/monoped/nominal/5hz/mc/seed2")]
+
+
 def test_bad_pack_arguments_are_refused(tmp_path):
     with pytest.raises(ConfigError, match="2 seeds .* 1 run folders"):
         packing.run_pack(cfg_of(*PACK), [1, 2], [tmp_path / "a"])
