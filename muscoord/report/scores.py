@@ -106,8 +106,9 @@ def collect_scores(runs: list[Run]) -> Scores:
     Metrics no run reports (stochastic_* in older runs) are left out."""
     done = _first_by_seed(runs)
     finished = [r for r in runs if r.finished]
+    have = {k[:3] for k in done}
     cells = [(t, f, o) for t in grid.tasks(finished) for f, o in grid.rows([r for r in finished if r.task == t])
-             if any(k[:3] == (t, f, o) for k in done)]
+             if (t, f, o) in have]
     seeds = sorted({r.seed for r in finished})
     ctrls = sorted({r.controller for r in finished}, key=grid.controller_key)
     row, col = {s: i for i, s in enumerate(seeds)}, {c: j for j, c in enumerate(cells)}
