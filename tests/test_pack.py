@@ -15,6 +15,7 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from omegaconf import OmegaConf
@@ -324,6 +325,22 @@ def test_blocks_of_frames_take_as_many_updates(tmp_path):
     ckpt = torch.load(tmp_path / "seed0" / "checkpoint.pt", weights_only=False)
     assert ckpt["packed_sac"]["step"] == 200 and ckpt["frames"] == 300
     assert read_frames(tmp_path / "seed0" / "metrics.csv") == list(range(50, 301, 50))
+
+
+@pytest.mark.parametrize("overrides,saved", [
+    (["obs=delayed"], {"obs.name": "delayed"}),
+    (["controller=fi300", "obs=substituted"], {"controller.tag": "fi300", "obs.name": "substituted"}),
+    (["algo.precision=bf16"], {"algo.precision": "bf16"}),
+])
+def test_other_conditions_and_precisions_train(tmp_path, overrides, saved):
+    train(tmp_path, [0, 1], "total_frames=150", "eval.interval=150", "checkpoint.interval=150",
+          "eval.final_stochastic=false", *overrides)
+    for seed in (0, 1):
+        run = tmp_path / f"seed{seed}"
+        last = rows(run)[-1]
+        assert last["frames"] == "150" and np.isfinite(float(last["loss_qvalue"]))
+        config = OmegaConf.load(run / "config.yaml")
+        assert {key: OmegaConf.select(config, key) for key in saved} == saved
 
 
 def test_biped_members_store_every_transition_mirrored(tmp_path):
