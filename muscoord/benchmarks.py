@@ -789,9 +789,11 @@ def format_packed_loop_table(rows) -> str:
     return "\n".join(lines)
 
 
-def format_train_goals(result, steal: float | None = None) -> str:
+def format_train_goals(result, steal: float | None = None, load: float | None = None, cores: int | None = None) -> str:
     """The goal lines of `bench train` (issue 12), one per precision: the best thread count's
-    updates/s per learner vs SB3 and core-ms per learner-frame for a pack of 5."""
+    updates/s per learner vs SB3 and core-ms per learner-frame for a pack of 5; with `steal`
+    above BUSY_STEAL, or the 1-minute load average `load` above `cores`, a line that the
+    machine was busy."""
     lines = []
     k, goal = PACKED_UPDATES_GOAL
     for precision in PACKED_PRECISIONS:
@@ -817,4 +819,7 @@ def format_train_goals(result, steal: float | None = None) -> str:
                      f"{best['core_ms']:.2f} ({verdict})")
     if steal is not None and steal > BUSY_STEAL:
         lines.append(f"the host was busy ({steal:.1%} CPU steal): every figure reads slow, the ratios less so")
+    if load is not None and cores and load > cores:
+        lines.append(f"other processes shared the CPUs (load average {load:.1f} on {cores} cores, which steal does "
+                     "not see): every figure reads slow and the 2-thread rows far slower (OpenMP's threads wait)")
     return "\n".join(lines)

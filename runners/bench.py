@@ -70,7 +70,8 @@ def main(argv=None) -> None:
     if args.what == "env":
         print(format_env_goals(rows, steal))
     elif args.what == "train":
-        print(format_train_goals(result, steal))
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+        print(format_train_goals(result, steal, load=load, cores=os.cpu_count()))
 
 
 if __name__ == "__main__":

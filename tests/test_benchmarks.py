@@ -155,6 +155,9 @@ def test_train_goals_say_met_or_missed():
         "goal: packed 5 learners, core-ms per learner-frame at 5 Hz <= 8 (bf16, 2 torch threads, 2 cores): 6.00 (met)",
         "the host was busy (5.0% CPU steal): every figure reads slow, the ratios less so",
     ]
+    loaded = format_train_goals({"packed_updates": updates, "packed_loop": loop}, steal=0.0, load=6.5, cores=2)
+    assert loaded.splitlines()[-1].startswith("other processes shared the CPUs (load average 6.5 on 2 cores")
+    assert "shared" not in format_train_goals({"packed_updates": updates}, steal=0.0, load=1.5, cores=2)
 
 
 def test_bench_train_prints_its_tables_and_ends_with_the_goal_lines(monkeypatch, capsys):
@@ -175,6 +178,8 @@ def test_bench_train_prints_its_tables_and_ends_with_the_goal_lines(monkeypatch,
     runners.bench.main(["train", "--repeats", "1"])
     out = capsys.readouterr().out
     assert "SAC gradient updates/s" in out and "Packed SAC" in out and "Packed training loop" in out
-    goals = [line for line in out.splitlines() if line.startswith("goal: ")]
+    lines = out.rstrip().splitlines()
+    goals = [line for line in lines if line.startswith("goal: ")]
     assert len(goals) == 4 and all(line.endswith(("(met)", "(missed)")) for line in goals)
-    assert out.rstrip().splitlines()[-len(goals):] == goals or "host was busy" in out.rstrip().splitlines()[-1]
+    first = lines.index(goals[0])  # the goal lines come last, then at most the busy-machine notes
+    assert lines[first:first + 4] == goals and all("busy" in x or "shared" in x for x in lines[first + 4:])
