@@ -316,7 +316,10 @@ def _locked_run(cfg: DictConfig, run_dir: Path, lock: RunLock, on_accept) -> dic
         lock.log_takeover()
         stop = cleanup.enter_context(StopSignals())
         try:
-            return _run(cfg, run_dir, stop, cleanup, on_accept)
+            results = _run(cfg, run_dir, stop, cleanup, on_accept)
+            if stop.requested:  # came during the final evaluation, which then finished
+                log.info("%s came during the final evaluation: the run finished all the same", stop.name)
+            return results
         except RunStopped:
             stop.call_previous()  # e.g. submitit's requeue, now that the checkpoint is written
             raise
@@ -330,7 +333,11 @@ def _finished_run(cfg: DictConfig, run_dir: Path) -> dict | None:
         return None
     if cfg.resume == "never":
         raise ConfigError(f"{run_dir} already holds a run and resume=never; pick another hydra.run.dir")
-    saved = OmegaConf.load(config_path)
+    try:
+        saved = OmegaConf.load(config_path)
+    except Exception as err:  # not YAML, or not readable
+        raise ConfigError(f"{config_path} cannot be read ({type(err).__name__}: {err}); "
+                          f"move the folder aside or pick another hydra.run.dir") from None
     diff = _differences(_comparable(saved), _comparable(cfg))
     if diff:
         raise ConfigError(
@@ -339,8 +346,13 @@ def _finished_run(cfg: DictConfig, run_dir: Path) -> dict | None:
         )
     results_path = run_dir / RESULTS
     if results_path.exists():
+        try:
+            results = json.loads(results_path.read_text())
+        except (OSError, ValueError) as err:
+            raise ConfigError(f"{results_path} cannot be read ({err}); remove it to run the final "
+                              f"evaluation again from the last checkpoint") from None
         log.info("%s is complete (results.json present): nothing to do", run_dir)
-        return json.loads(results_path.read_text())
+        return results
     return None
 
 

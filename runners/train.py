@@ -12,8 +12,9 @@ Exit codes (every failure is one line on stderr, `error: ...`):
     2    refused at start: a bad config value, a folder holding another config (or any run
          with resume=never), a folder that is not writable; a rejected config leaves no folder
     3    the folder is in use by another live process (host, pid and since when are named)
-    128+N  stopped by signal N after writing a checkpoint: SIGTERM 143, SIGINT (Ctrl-C)
-         130, SIGUSR2 140; the same command resumes from that frame
+    128+N  stopped by signal N after writing a checkpoint (one line, `stopped: ...`):
+         SIGTERM 143, SIGINT (Ctrl-C) 130, SIGUSR2 140; the same command resumes from that
+         frame (muscoord.stopping)
 """
 
 from __future__ import annotations

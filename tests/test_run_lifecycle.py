@@ -260,6 +260,15 @@ def test_a_config_rejected_after_the_checks_leaves_no_folder(tmp_path, monkeypat
     assert set(snapshot(tmp_path / "old")) >= set(before)
 
 
+@pytest.mark.parametrize("name,text", [("config.yaml", "task: [unclosed\n"), ("results.json", '{"success_rate": 0.')])
+def test_an_unreadable_file_of_the_folder_is_named(tmp_path, name, text):
+    run = tmp_path / "run"
+    fake_run_folder(run, *TINY, finished=True)
+    (run / name).write_text(text)
+    with pytest.raises(ConfigError, match=f"{re.escape(str(run / name))} cannot be read"):
+        training.run_training(cfg_of(*TINY), run)
+
+
 @contextmanager
 def read_only(folder: Path):
     """folder and everything in it read-only; for root (to whom modes mean nothing) immutable."""

@@ -95,6 +95,8 @@ def run_cli(*args, timeout=300):
         (["eval.interval=0"], ["eval.interval", "0"]),
         (["freq=7"], ["freq 7", "allowed"]),
         (["task=biped", "obs=partial"], ["partial", "biped"]),
+        (["seed=-1"], ["seed", "-1"]),
+        (["seed=abc"], ["seed", "'abc'"]),
     ],
 )
 def test_bad_config_fails_at_start(tmp_path, args, words):
@@ -104,6 +106,7 @@ def test_bad_config_fails_at_start(tmp_path, args, words):
     for word in words:
         assert word in message, message[-2000:]
     assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "run").exists()  # a rejected config leaves no folder (Hydra made one)
 
 
 def read_frames(path):
