@@ -692,8 +692,9 @@ def packed_update_benchmark(threads=(1, 2), sizes=PACKED_SIZES, precisions=PACKE
 
 def packed_loop_benchmark(threads=(1, 2), sizes=PACKED_SIZES, precisions=PACKED_PRECISIONS, frames: int = 100,
                           repeats: int = 3, warmup: int = 300, **algo_overrides):
-    """Rows of {K, precision, threads, cores, wall_ms, core_ms} per (K, precision, torch threads):
-    wall_ms and core_ms per learner-frame of the packed loop (best round)."""
+    """Rows of {K, precision, threads, cores, wall_ms, core_ms, env_ms} per (K, precision, torch
+    threads): wall_ms and core_ms per learner-frame of the packed loop, and env_ms the wall ms
+    per learner-frame of it spent in the env step (best round)."""
     algo = _algo_config(**algo_overrides)
     batch = int(algo.batch_size)
     saved = torch.get_num_threads()
@@ -709,7 +710,7 @@ def packed_loop_benchmark(threads=(1, 2), sizes=PACKED_SIZES, precisions=PACKED_
                 loop.run(warmup, mode="random", learn=False)
                 for t in threads:
                     cells.append({"K": K, "precision": precision, "threads": t, "loop": loop,
-                                  "cores": max(t, env.base_env.batch.nthread), "best": float("inf")})
+                                  "cores": max(t, env.base_env.batch.nthread), "best": (float("inf"), 0.0)})
         for c in cells:  # untimed: first-call paths at this thread count
             torch.set_num_threads(c["threads"])
             c["loop"].run(2)
@@ -717,12 +718,13 @@ def packed_loop_benchmark(threads=(1, 2), sizes=PACKED_SIZES, precisions=PACKED_
             for c in cells:
                 torch.set_num_threads(c["threads"])
                 start = time.perf_counter()
-                c["loop"].run(frames)
-                c["best"] = min(c["best"], (time.perf_counter() - start) * 1e3 / frames)
+                env_s = c["loop"].run(frames)
+                c["best"] = min(c["best"], ((time.perf_counter() - start) * 1e3 / frames, env_s * 1e3 / frames))
     finally:
         torch.set_num_threads(saved)
     return [{"K": c["K"], "precision": c["precision"], "threads": c["threads"], "cores": c["cores"],
-             "wall_ms": c["best"] / c["K"], "core_ms": c["best"] * c["cores"] / c["K"]} for c in cells]
+             "wall_ms": c["best"][0] / c["K"], "core_ms": c["best"][0] * c["cores"] / c["K"],
+             "env_ms": c["best"][1] / c["K"]} for c in cells]
 
 
 class _PackedLoop:
@@ -734,13 +736,17 @@ class _PackedLoop:
         env.set_seed(0)
         self.td = env.reset()
 
-    def run(self, steps: int, mode: str = "stochastic", learn: bool = True) -> None:
+    def run(self, steps: int, mode: str = "stochastic", learn: bool = True) -> float:
+        """Run `steps` steps; returns the seconds spent in the env step."""
         env, sac, replay, td = self.env, self.sac, self.replay, self.td
+        env_s, clock = 0.0, time.perf_counter
         for _ in range(steps):
             obs = td["observation"]  # [K, obs]
             action = sac.act(obs.unsqueeze(1), mode).squeeze(1)  # [K, d_a]
             td["action"] = action
+            start = clock()
             out, td = env.step_and_maybe_reset(td)
+            env_s += clock() - start
             nxt = out["next"]
             replay.extend({"observation": obs.unsqueeze(1), "action": action.unsqueeze(1),
                            "reward": nxt["reward"].unsqueeze(1), "next_observation": nxt["observation"].unsqueeze(1),
@@ -748,6 +754,7 @@ class _PackedLoop:
             if learn:
                 sac.update(replay.sample(self.batch_size))
         self.td = td
+        return env_s
 
 
 def _threads(t: int) -> str:
@@ -780,12 +787,13 @@ def format_packed_loop_table(rows) -> str:
         f"Packed training loop, monoped MC {TRAIN_FREQ} Hz nominal, one LeggedEnv of num_envs = K: act, env step, "
         "replay extend, one update of every member per step (best round)",
         "",
-        "| K | precision | torch threads | cores used | wall ms per learner-frame | core-ms per learner-frame |",
-        "|---:|---|---:|---:|---:|---:|",
+        "| K | precision | torch threads | cores used | wall ms per learner-frame | of it, env step "
+        "| core-ms per learner-frame |",
+        "|---:|---|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(f"| {r['K']} | {r['precision']} | {r['threads']} | {r['cores']} | "
-                     f"{r['wall_ms']:.2f} | {r['core_ms']:.2f} |")
+                     f"{r['wall_ms']:.2f} | {r['env_ms']:.2f} | {r['core_ms']:.2f} |")
     return "\n".join(lines)
 
 

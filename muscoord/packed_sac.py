@@ -150,6 +150,7 @@ class PackedSAC:
                 self.names += [f"{part}.{2 * j}.weight", f"{part}.{2 * j}.bias"]
                 self.params += [w, b]
                 self.rows += [rows, rows]
+        self.critic_names = [n for n in self.names if n.startswith("critic.")]  # the targets' names too
         self.names.append("log_alpha")
         self.params.append(self.log_alpha)
         self.rows.append(1)
@@ -342,7 +343,7 @@ class PackedSAC:
             "seed": self.seeds[k],
             "sizes": {"obs_dim": self.obs_dim, "action_dim": self.action_dim, "hidden": list(self.hidden)},
             "params": {n: p.clone().cpu() for n, p in zip(self.names, m["params"])},
-            "target": {n: t.clone().cpu() for n, t in zip(self.names[len(self.actor) * 2:], m["target"])},
+            "target": {n: t.clone().cpu() for n, t in zip(self.critic_names, m["target"])},
             "exp_avg": {n: t.clone().cpu() for n, t in zip(self.names, m["exp_avg"])},
             "exp_avg_sq": {n: t.clone().cpu() for n, t in zip(self.names, m["exp_avg_sq"])},
             "step": self.step_count(k),
@@ -362,7 +363,7 @@ class PackedSAC:
         for part in ("params", "exp_avg", "exp_avg_sq"):
             for name, t in zip(self.names, m[part]):
                 t.copy_(state[part][name])
-        for name, t in zip(self.names[len(self.actor) * 2:], m["target"]):
+        for name, t in zip(self.critic_names, m["target"]):
             t.copy_(state["target"][name])
         self.steps[k] = float(state["step"])
         for s, gens in self.generators.items():

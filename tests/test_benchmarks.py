@@ -124,6 +124,7 @@ def test_packed_bench_rows_tables_and_goal_lines():
     assert [(r["K"], r["precision"]) for r in loop] == [(1, "fp32"), (1, "bf16"), (5, "fp32"), (5, "bf16")]
     for r in loop:  # core-ms = wall ms x cores used, per learner-frame
         assert r["wall_ms"] > 0 and r["cores"] >= r["threads"] and r["core_ms"] == pytest.approx(r["wall_ms"] * r["cores"])
+        assert 0 < r["env_ms"] < r["wall_ms"]
     assert "| packed K=5 bf16 |" in format_packed_updates_table(updates) and "16x16 ReLU, batch 16" in \
         format_packed_updates_table(updates)
     assert format_packed_loop_table(loop).count("\n") == 3 + len(loop)
