@@ -160,7 +160,8 @@ def test_a_lock_left_by_a_dead_process_is_taken_over(tmp_path):
 
 
 # ---------------------------------------------------------------------------- signals
-@pytest.mark.parametrize("sig,torn", [(signal.SIGTERM, "450,12.5,3"), (signal.SIGINT, "4x0" + ",1" * 20)])
+@pytest.mark.parametrize("sig,torn", [(signal.SIGTERM, "450,12.5,3"), (signal.SIGINT, "4x0" + ",1" * 20)],
+                         ids=["SIGTERM", "SIGINT"])
 def test_a_signal_checkpoints_and_the_rerun_resumes_there(tmp_path, sig, torn):
     run = tmp_path / "run"
     args = [*QUICK, "total_frames=400", "checkpoint.interval=10000", f"hydra.run.dir={run}"]
@@ -207,7 +208,7 @@ def test_a_signal_is_handed_on_to_the_previous_handler(tmp_path, monkeypatch):
 
     def update(sac, batch):
         calls["n"] += 1
-        if calls["n"] == 60:  # in the batch that ends at frame 200 (updates start after 100)
+        if calls["n"] == 15:  # in the batch that ends at frame 200 (10 updates a batch after frame 100)
             os.kill(os.getpid(), signal.SIGUSR2)
         return real(sac, batch)
 
@@ -215,7 +216,7 @@ def test_a_signal_is_handed_on_to_the_previous_handler(tmp_path, monkeypatch):
     old_usr2, old_term = signal.signal(signal.SIGUSR2, previous), signal.getsignal(signal.SIGTERM)
     try:
         with pytest.raises(RunStopped, match="stopped by SIGUSR2 at frame 200") as stopped:
-            training.run_training(cfg_of(*TINY, "total_frames=400", "checkpoint.interval=10000"), run)
+            training.run_training(cfg_of(*QUICK, "total_frames=250", "checkpoint.interval=10000"), run)
         assert stopped.value.exit_code == 140
         assert seen == [(signal.SIGUSR2, 200, 200)]
         assert signal.getsignal(signal.SIGUSR2) is previous and signal.getsignal(signal.SIGTERM) is old_term
