@@ -34,7 +34,7 @@ import torch
 from gymnasium import spaces
 
 from muscoord.config import ConfigError
-from muscoord.make import make_env
+from muscoord.make import build_env, make_env
 
 IDS = {"muscoord/Monoped-v0": "monoped", "muscoord/Biped-v0": "biped"}
 OPTIONS = ("controller", "obs", "freq", "terrain", "render_mode", "width", "height")
@@ -70,10 +70,21 @@ class MuscoordEnv(gymnasium.Env):
                 f"unknown argument(s) {', '.join(sorted(unknown))} for the muscoord {task} env; "
                 f"allowed: {', '.join(OPTIONS)}"
             )
+        self._wrap(make_env(task, controller, obs, freq, num_envs=1, seed=0, terrain=terrain), render_mode, width, height)
+
+    @classmethod
+    def from_config(cls, cfg, render_mode: str | None = None, width: int = 320, height: int = 240) -> "MuscoordEnv":
+        """The env of a composed run config (cfg.task, cfg.controller, cfg.obs, cfg.freq:
+        what `runners.train` trains on), through `build_env`, the task's own terrain setting."""
+        env = cls.__new__(cls)
+        env._wrap(build_env(cfg, num_envs=1, seed=0), render_mode, width, height)
+        return env
+
+    def _wrap(self, torchrl_env, render_mode, width, height) -> None:
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ConfigError(f"render_mode {render_mode!r} is not supported; allowed: None, {', '.join(RENDER_MODES)}")
-        self.torchrl_env = make_env(task, controller, obs, freq, num_envs=1, seed=0, terrain=terrain)
-        self.legged = self.torchrl_env.base_env
+        self.torchrl_env = torchrl_env
+        self.legged = torchrl_env.base_env
         self.render_mode, self.width, self.height = render_mode, width, height
         self.metadata = {**self.metadata, "render_fps": self.legged.control_hz}
         if render_mode is not None:  # fail now, in one line, where no GL backend exists

@@ -374,6 +374,9 @@ def _check_writable(run_dir: Path) -> None:
 
 
 def _run(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStack, on_accept=None) -> dict:
+    if cfg.algo.get("name") == "sb3_sac":  # stable-baselines3's SAC on the Gymnasium env, same run folder
+        from muscoord.sb3_learner import run_sb3
+        return run_sb3(cfg, run_dir, stop, cleanup, on_accept)
     results_path = run_dir / RESULTS
     ckpt_path = run_dir / CHECKPOINT
     config_path = run_dir / CONFIG

@@ -1,0 +1,167 @@
+"""Issue 14 item 2: `algo=sb3_sac` trains stable-baselines3's SAC and leaves the run folder of a TorchRL run."""
+
+import csv
+import io
+import json
+import pickle
+import shutil
+import sys
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+pytest.importorskip("gymnasium")
+sb3 = pytest.importorskip("stable_baselines3")  # the sb3 extra; CI installs it with [dev]
+
+from muscoord import training  # noqa: E402
+from muscoord.checkpoint import load_checkpoint  # noqa: E402
+from muscoord.config import CONF_DIR, ConfigError  # noqa: E402
+from muscoord.evaluation import eval_seeds, evaluate  # noqa: E402
+from muscoord.make import build_env  # noqa: E402
+from muscoord import sb3_learner  # noqa: E402
+
+TINY = ["logger=none", "progress=false", "freq=20", "total_frames=300", "algo.hidden=[32,32]", "algo.batch_size=32",
+        "algo.warmup_frames=100", "frames_per_batch=50", "eval.interval=100", "eval.episodes=2",
+        "eval.final_episodes=3", "checkpoint.interval=100"]
+
+
+def cfg_of(*overrides):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose("config", overrides=list(overrides))
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # SB3's small updates on a busy 2-core machine
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def sb3_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("sb3") / "run"
+    torch.set_num_threads(1)
+    cfg = cfg_of("algo=sb3_sac", *TINY)
+    return cfg, run, training.run_training(cfg, run)
+
+
+def rows(run):
+    with open(run / training.METRICS) as f:
+        reader = csv.DictReader(f)
+        return reader.fieldnames, list(reader)
+
+
+def test_spec_settings_and_gamma():
+    cfg = cfg_of("algo=sb3_sac", "freq=5")
+    a = cfg.algo
+    assert (list(a.hidden), a.lr, a.batch_size, a.tau, a.train_freq, a.gradient_steps, a.warmup_frames,
+            a.ent_coef) == ([256, 256], 3e-4, 256, 0.005, 1, 1, 1000, "auto")
+    assert a.gamma == pytest.approx(0.9) and cfg_of("algo=sb3_sac", "freq=3").algo.gamma == pytest.approx(1 - 0.5 / 3)
+
+
+def test_run_folder_as_a_torchrl_run(sb3_run):
+    cfg, run, results = sb3_run
+    for name in ("config.yaml", "metrics.csv", "checkpoint.pt", "results.json"):
+        assert (run / name).is_file(), name
+    columns, table = rows(run)
+    terms = ["healthy", "forward", "ctrl", "knee"]
+    assert columns == training.metric_columns(terms)
+    assert [int(r["frames"]) for r in table] == [50, 100, 150, 200, 250, 300]
+    assert [r["eval_return"] != "" for r in table] == [False, True, False, True, False, True]
+    warm, learnt = table[1], table[2]  # frames 100 (warm-up only) and 150 (50 updates)
+    assert warm["loss_actor"] == "" and all(learnt[k] != "" for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha"))
+    assert all(r["entropy"] == "" for r in table)  # SB3 does not compute it
+    assert float(learnt["alpha"]) < 1.0  # tuned down from 1.0 by its loss
+    assert sum(int(r["episodes"] or 0) for r in table) > 0
+    saved = json.loads((run / "results.json").read_text())
+    assert saved == results and saved["algo"] == "sb3_sac" and saved["total_frames"] == 300
+    for key in ("success_rate", "normalized_return_mean", "normalized_return_std", "episodes",
+                "stochastic_success_rate", "provenance", "body_mass_kg"):
+        assert key in saved, key
+
+
+def test_results_are_our_evaluation_of_the_checkpoint(sb3_run):
+    """results.json is muscoord.evaluation.evaluate of the saved model on the final terrains."""
+    cfg, run, results = sb3_run
+    state, _ = load_checkpoint(run / "checkpoint.pt", sb3_learner.RESUME_KEYS)
+    assert state["algo"] == "sb3_sac" and state["frames"] == 300
+    model = sb3.SAC.load(io.BytesIO(state["sb3_model"]), device="cpu")
+    assert model.num_timesteps == 300 and model.gamma == pytest.approx(0.975)
+    env = build_env(cfg, num_envs=int(cfg.eval.episodes), seed=int(cfg.seed))
+    env.set_seed(eval_seeds(int(cfg.seed), int(cfg.eval.seed_offset)).final)
+    again = evaluate(sb3_learner.sb3_policy(model), env, int(cfg.eval.final_episodes))
+    for key in ("return_mean", "normalized_return_mean", "success_rate", "forward_speed_mean", "episode_length_mean"):
+        assert again[key] == results[key], key
+
+
+def test_resume_from_an_earlier_checkpoint(sb3_run, tmp_path):
+    cfg, run, results = sb3_run
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    (copy / "results.json").unlink()
+    (copy / "checkpoint.prev.pt").replace(copy / "checkpoint.pt")  # frame 200: as if killed after it
+    episodes_at_200 = int(load_checkpoint(copy / "checkpoint.pt", sb3_learner.RESUME_KEYS)[0]["train_episodes"][0])
+    again = training.run_training(cfg, copy)
+    state, _ = load_checkpoint(copy / "checkpoint.pt", sb3_learner.RESUME_KEYS)
+    assert state["frames"] == 300
+    # the episode stream goes on from the checkpoint's count (not from episode 0 of the seed again)
+    assert int(state["train_episodes"][0]) > episodes_at_200
+    assert "resuming" in (copy / "train.log").read_text() and "from frame 200" in (copy / "train.log").read_text()
+    _, table = rows(copy)
+    assert [int(r["frames"]) for r in table] == [50, 100, 150, 200, 250, 300]
+    assert again["total_frames"] == 300 and again["episodes"] == 3
+
+
+def test_a_torchrl_folder_and_an_sb3_folder_refuse_each_other(sb3_run, tmp_path):
+    cfg, run, _ = sb3_run
+    with pytest.raises(ConfigError, match="different config.*algo"):
+        training.run_training(cfg_of(*TINY), run)  # the TorchRL learner in an SB3 folder
+    torchrl_run = tmp_path / "torchrl"
+    torchrl_run.mkdir()
+    OmegaConf.save(cfg_of(*TINY), torchrl_run / "config.yaml", resolve=True)  # what a TorchRL run leaves
+    with pytest.raises(ConfigError, match="different config"):
+        training.run_training(cfg, torchrl_run)
+
+
+def test_bad_settings_fail_at_start(tmp_path):
+    with pytest.raises(ConfigError, match="num_envs=2: use num_envs=1"):
+        training.run_training(cfg_of("algo=sb3_sac", *TINY, "num_envs=2"), tmp_path / "a")
+    assert not (tmp_path / "a").exists()
+
+
+def test_without_stable_baselines3_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "stable_baselines3", None)
+    with pytest.raises(ConfigError, match=r'pip install "muscoord\[sb3\]"'):
+        sb3_learner._import_sb3()
+
+
+def test_biped_buffer_stores_each_transition_mirrored():
+    from gymnasium import spaces
+
+    obs_perm, action_perm = [1, 0, 2], [1, 0]
+    buffer = sb3_learner.MirroredReplayBuffer(8, spaces.Box(-1, 1, (3,)), spaces.Box(-1, 1, (2,)), device="cpu",
+                                              obs_perm=obs_perm, action_perm=action_perm)
+    obs, nxt = np.array([[1.0, 2.0, 3.0]]), np.array([[4.0, 5.0, 6.0]])
+    action, reward = np.array([[0.1, 0.2]]), np.array([0.5])
+    buffer.add(obs, nxt, action, reward, np.array([False]), [{}])
+    assert buffer.pos == 2
+    np.testing.assert_array_equal(buffer.observations[:2, 0], [[1, 2, 3], [2, 1, 3]])
+    np.testing.assert_array_equal(buffer.next_observations[:2, 0], [[4, 5, 6], [5, 4, 6]])
+    np.testing.assert_allclose(buffer.actions[:2, 0], [[0.1, 0.2], [0.2, 0.1]])
+    np.testing.assert_array_equal(buffer.rewards[:2, 0], [0.5, 0.5])
+
+
+def test_biped_run_mirrors_into_the_replay_buffer(tmp_path):
+    cfg = cfg_of("algo=sb3_sac", "task=biped", *TINY, "total_frames=150", "eval.final_episodes=1",
+                 "eval.final_stochastic=false")
+    training.run_training(cfg, tmp_path / "run")
+    state, _ = load_checkpoint(tmp_path / "run" / "checkpoint.pt", sb3_learner.RESUME_KEYS + ("replay",))
+    buffer = pickle.loads(state["replay"])
+    assert isinstance(buffer, sb3_learner.MirroredReplayBuffer)
+    assert buffer.buffer_size == 2 * 150 and buffer.full  # every transition twice: sized to the run
+    obs_perm = buffer.obs_perm
+    np.testing.assert_array_equal(buffer.observations[1:300:2, 0], buffer.observations[0:300:2, 0][:, obs_perm])
