@@ -110,6 +110,31 @@ def sb3_policy(model):
     return act
 
 
+def load_policy(run_dir, device="cpu"):
+    """(config, policy, frames) of a run folder of either learner: an algo=sb3_sac run's SB3
+    model as `sb3_policy`, any other through `muscoord.training.load_policy`.
+
+    ConfigError (one line) for a folder without config.yaml or a readable checkpoint.
+    """
+    from muscoord import training as tr
+
+    run_dir = Path(run_dir)
+    config_path = run_dir / tr.CONFIG
+    if not config_path.exists() or not is_sb3(OmegaConf.load(config_path)):
+        return tr.load_policy(run_dir, device=device)
+    sb3 = _import_sb3()
+    try:
+        loaded = load_checkpoint(run_dir / tr.CHECKPOINT, ("sb3_model", "frames"), map_location="cpu")
+    except CheckpointError as err:
+        raise ConfigError(str(err)) from None
+    if loaded is None:
+        raise ConfigError(f"{run_dir} is not a run folder with {tr.CONFIG} and {tr.CHECKPOINT}")
+    state = loaded[0]
+    cfg = OmegaConf.load(config_path)
+    model = sb3.SAC.load(io.BytesIO(state["sb3_model"]), device=str(device))
+    return cfg, sb3_policy(model), int(state["frames"])
+
+
 def _model_bytes(model) -> bytes:
     buffer = io.BytesIO()
     model.save(buffer)  # SB3's zip: parameters, optimizers, entropy coefficient, counters

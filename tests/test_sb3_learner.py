@@ -165,3 +165,23 @@ def test_biped_run_mirrors_into_the_replay_buffer(tmp_path):
     assert buffer.buffer_size == 2 * 150 and buffer.full  # every transition twice: sized to the run
     obs_perm = buffer.obs_perm
     np.testing.assert_array_equal(buffer.observations[1:300:2, 0], buffer.observations[0:300:2, 0][:, obs_perm])
+
+
+def test_analyze_reads_an_sb3_run(sb3_run, tmp_path, monkeypatch):
+    from runners import analyze
+
+    cfg, run, _ = sb3_run
+    loaded_cfg, policy, frames = sb3_learner.load_policy(run)
+    assert frames == 300 and sb3_learner.is_sb3(loaded_cfg)
+    env = build_env(loaded_cfg, num_envs=1, seed=5)
+    td = env.reset()
+    model = sb3.SAC.load(io.BytesIO(load_checkpoint(run / "checkpoint.pt", ("sb3_model",))[0]["sb3_model"]))
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        action = policy(td.clone())["action"]
+    expected, _ = model.predict(td["observation"].numpy(), deterministic=True)
+    np.testing.assert_allclose(action.numpy(), expected, atol=1e-6)
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    written = analyze.main([f"run={run}", "episodes=1", f"out={tmp_path}"])
+    assert {p.rsplit("/", 1)[-1] for p in written} >= {"velocity_flat.png", "impedance.png"}
