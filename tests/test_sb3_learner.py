@@ -185,3 +185,14 @@ def test_analyze_reads_an_sb3_run(sb3_run, tmp_path, monkeypatch):
     monkeypatch.delenv("MUJOCO_GL", raising=False)
     written = analyze.main([f"run={run}", "episodes=1", f"out={tmp_path}"])
     assert {p.rsplit("/", 1)[-1] for p in written} >= {"velocity_flat.png", "impedance.png"}
+
+
+def test_runners_evaluate_reads_an_sb3_run(sb3_run, tmp_path):
+    from runners import evaluate as evaluate_runner
+
+    cfg, run, results = sb3_run
+    final = eval_seeds(int(cfg.seed), int(cfg.eval.seed_offset)).final
+    out = evaluate_runner.main([f"run={run}", "episodes=3", f"seed={final}", f"out={tmp_path / 'e.json'}"])
+    assert out["trained_frames"] == 300
+    for key in ("return_mean", "success_rate", "normalized_return_mean"):  # the final evaluation again
+        assert out[key] == results[key], key
