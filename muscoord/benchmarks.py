@@ -613,8 +613,9 @@ def format_train_table(result) -> str:
 #     PackedReplay.extend, one update of every member from PackedReplay.sample, after a
 #     uniform-random warm-up. wall ms per learner-frame = wall ms per step / K; core-ms per
 #     learner-frame = wall ms x cores used / K, cores used = max(torch threads, the env's
-#     mujoco threads). All (K, precision, threads) take turns, `frames` steps each per round;
-#     the best round of each is kept.
+#     mujoco threads). All (K, precision, threads) take turns, `frames` steps each per round,
+#     those of one thread count together (switching OpenMP's thread count per turn slowed
+#     the turns after it); the best round of each is kept.
 
 PACKED_SIZES = (1, 5)
 PACKED_PRECISIONS = ("fp32", "bf16")
@@ -711,6 +712,7 @@ def packed_loop_benchmark(threads=(1, 2), sizes=PACKED_SIZES, precisions=PACKED_
                 for t in threads:
                     cells.append({"K": K, "precision": precision, "threads": t, "loop": loop,
                                   "cores": max(t, env.base_env.batch.nthread), "best": (float("inf"), 0.0)})
+        cells.sort(key=lambda c: threads.index(c["threads"]))  # one thread-count switch per round, not one per cell
         for c in cells:  # untimed: first-call paths at this thread count
             torch.set_num_threads(c["threads"])
             c["loop"].run(2)
