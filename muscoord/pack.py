@@ -173,6 +173,9 @@ def check_pack(cfg: DictConfig, seeds, run_dirs) -> tuple[list[int], list[Path]]
     if int(cfg.num_envs) != 1:
         raise ConfigError(f"num_envs={cfg.num_envs}: a pack runs one env per member; num_envs is for solo runs "
                           f"(use num_envs=1 with seeds)")
+    if cfg.algo.get("name") == "sb3_sac":
+        raise ConfigError("algo=sb3_sac trains one seed per process (stable-baselines3's SAC); packs are for "
+                          "algo=sac: drop seeds=[...] and give seed=N")
     metrics_interval(cfg)
     check_choice("algo.precision", str(cfg.algo.get("precision", "fp32")), PRECISIONS)
     return seeds, run_dirs

@@ -313,6 +313,9 @@ def test_bad_pack_arguments_are_refused(tmp_path):
         packing.run_pack(cfg_of(*PACK), [1, 2], [tmp_path / "a", tmp_path / "a"])
     with pytest.raises(ConfigError, match="num_envs=2"):
         packing.run_pack(cfg_of(*PACK, "num_envs=2"), [1], [tmp_path / "a"])
+    with pytest.raises(ConfigError, match="algo=sb3_sac trains one seed per process"):
+        sb3 = [o for o in PACK if not o.startswith("algo.num_threads")]
+        packing.run_pack(cfg_of(*sb3, "algo=sb3_sac"), [1], [tmp_path / "a"])
     with pytest.raises(ConfigError, match="eval.episodes"):
         packing.run_pack(cfg_of(*PACK, "eval.episodes=0"), [1], [tmp_path / "a"])
     assert list(tmp_path.iterdir()) == []
