@@ -53,7 +53,7 @@ from muscoord.agent import LOSS_KEYS
 from muscoord.checkpoint import (CheckpointError, load_checkpoint, remove_stale_temps, replay_capacity,
                                  save_checkpoint, write_atomic)
 from muscoord.config import ConfigError, check_choice
-from muscoord.evaluation import eval_seeds, evaluate, scalars, upper_bound
+from muscoord.evaluation import EPISODES_FILE, eval_seeds, evaluate, scalars, upper_bound, write_episodes
 from muscoord.loggers import close_logger, make_logger
 from muscoord.make import build_env
 from muscoord.metrics import MetricsFile
@@ -644,6 +644,8 @@ def finish_member(pack: Pack, m: Member) -> None:
             results[f"stochastic_{key}"] = noisy[key]
     results["wall_time_s"] = round(m.wall, 2)
     results["provenance"] = provenance()
+    _write_or_stop(m, lambda: write_episodes(final, m.run_dir / EPISODES_FILE, noisy if cfg.eval.final_stochastic else None),
+                   f"{EPISODES_FILE} not written (checkpoint.pt holds frame {m.last_ckpt_frames}): ")  # before results.json
     _write_or_stop(m, lambda: write_json_atomic(results, m.run_dir / RESULTS),
                    f"results.json not written (checkpoint.pt holds frame {m.last_ckpt_frames}): ")
     if m.logger is not None:

@@ -42,7 +42,7 @@ from torchrl.envs.utils import ExplorationType, exploration_type
 from muscoord.checkpoint import (CheckpointError, load_checkpoint, remove_stale_temps, replay_capacity,
                                  save_checkpoint, write_atomic)
 from muscoord.config import ConfigError
-from muscoord.evaluation import eval_seeds, evaluate, scalars, upper_bound
+from muscoord.evaluation import EPISODES_FILE, eval_seeds, evaluate, scalars, upper_bound, write_episodes
 from muscoord.loggers import close_logger, make_logger
 from muscoord.make import build_env
 from muscoord.metrics import MetricsFile
@@ -261,6 +261,8 @@ def run_sb3(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStac
             results[f"stochastic_{key}"] = noisy[key]
     results["wall_time_s"] = round(time.perf_counter() - start, 2)
     results["provenance"] = provenance()
+    tr._write_or_stop(lambda: write_episodes(final, run_dir / EPISODES_FILE, noisy if cfg.eval.final_stochastic else None),
+                      f"{EPISODES_FILE} not written (checkpoint.pt holds frame {run.last_ckpt_frames}): ")  # before results.json
     tr._write_or_stop(lambda: tr.write_json_atomic(results, results_path),
                       f"results.json not written (checkpoint.pt holds frame {run.last_ckpt_frames}): ")
     if logger is not None:

@@ -42,7 +42,7 @@ from muscoord.agent import make_sac, sac_update
 from muscoord.checkpoint import (CheckpointError, load_checkpoint, load_replay_state, remove_stale_temps,
                                  replay_capacity, replay_state, save_checkpoint, write_atomic, write_error)
 from muscoord.config import ConfigError, check_choice, load_group
-from muscoord.evaluation import eval_seeds, evaluate, scalars, upper_bound
+from muscoord.evaluation import EPISODES_FILE, eval_seeds, evaluate, scalars, upper_bound, write_episodes
 from muscoord.loggers import check_logger, close_logger, make_logger
 from muscoord.make import build_env
 from muscoord.metrics import MetricsFile
@@ -560,6 +560,8 @@ def _run(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStack, 
             results[f"stochastic_{key}"] = noisy[key]
     results["wall_time_s"] = round(time.perf_counter() - start, 2)
     results["provenance"] = provenance()  # package versions, git revision (of the code that finished the run)
+    _write_or_stop(lambda: write_episodes(final, run_dir / EPISODES_FILE, noisy if cfg.eval.final_stochastic else None),
+                   f"{EPISODES_FILE} not written (checkpoint.pt holds frame {last_ckpt_frames}): ")  # before results.json
     _write_or_stop(lambda: write_json_atomic(results, results_path),
                    f"results.json not written (checkpoint.pt holds frame {last_ckpt_frames}): ")
     if logger is not None:

@@ -64,6 +64,29 @@ def test_evaluate_returns_each_episode_and_episodes_csv_holds_them(tmp_path):
     np.testing.assert_allclose(back["stochastic"]["return"], det["return"] + 1.0)
 
 
+def test_a_training_run_leaves_episodes_csv_beside_results_json(tmp_path):
+    from hydra import compose, initialize_config_dir
+
+    from muscoord import training
+    from muscoord.config import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=["logger=none", "progress=false", "freq=20", "total_frames=100",
+                                           "algo.hidden=[16,16]", "algo.batch_size=16", "algo.warmup_frames=50",
+                                           "frames_per_batch=50", "eval.episodes=1", "eval.final_episodes=3"])
+    results = training.run_training(cfg, tmp_path / "run")
+    table = read_episodes(tmp_path / "run" / "episodes.csv")
+    assert set(table) == {"deterministic", "stochastic"}   # eval.final_stochastic is on by default
+    det = table["deterministic"]
+    assert len(det["return"]) == results["episodes"] == 3
+    assert det["normalized_return"].mean() == pytest.approx(results["normalized_return_mean"])
+    assert det["success"].mean() == pytest.approx(results["success_rate"])
+    assert det["forward_speed"].mean() == pytest.approx(results["forward_speed_mean"])
+    assert det["length"].mean() == pytest.approx(results["episode_length_mean"])
+    assert table["stochastic"]["success"].mean() == pytest.approx(results["stochastic_success_rate"])
+    assert table["stochastic"]["normalized_return"].mean() == pytest.approx(results["stochastic_normalized_return_mean"])
+
+
 def test_episode_table_refuses_a_summary_without_per_episode_lists():
     with pytest.raises(ValueError, match="not a result of muscoord.evaluation.evaluate: no returns"):
         episode_table({"success_rate": 1.0, "upper_bound": 400.0, "successes": [], "speeds": [], "lengths": [],
