@@ -13,10 +13,13 @@ defaults:
 
 freq: 5                     # control frequency ν_c in Hz: any divisor of 600 (study: 20, 10, 5, 3)
 seed: 0
+seeds: null                 # e.g. [0,1,2,3,4]: train these seeds together in one process (muscoord.pack), each
+                            # its own run in its seed<s> folder; frames_per_batch is then 1 unless given
 total_frames: 100000        # control steps of training, the same for every controller
 device: auto                # auto: cuda when present, else cpu
 num_envs: 1                 # training envs stepped together
-frames_per_batch: 50        # collector batch; then utd_ratio x this many gradient steps
+frames_per_batch: 50        # collector batch; then utd_ratio x this many gradient steps (a pack: 1 unless given)
+metrics_interval: 50        # frames per metrics.csv row of a pack (a solo run writes one per collector batch)
 deterministic: false        # true: deterministic torch kernels (CPU runs are already repeatable)
 resume: auto                # auto: continue a run folder's checkpoint | never: refuse to reuse a folder
 progress: true              # tqdm progress bar

@@ -5,10 +5,15 @@ outputs/runs/<task>/<obs>/<freq>hz/<controller>/seed<seed> (multirun:
 outputs/sweeps/...). Starting the same command again resumes from the folder's last
 checkpoint (resume=auto), or skips a finished run.
 
+`seeds=[0,1,2,3,4]` trains those seeds together in one process (muscoord.pack): each
+member in its solo folder .../seed<s>, Hydra's record and pack.log in .../seeds0-1-2-3-4;
+frames_per_batch is 1 unless given (one update right after each env step, SPEC §7).
+
 Exit codes (every failure is one line on stderr, `error: ...`):
     0    finished, or skipped (the folder already holds the finished run)
     1    the run failed: a NaN loss stopped it (the last good checkpoint kept), or a file
-         could not be written (e.g. no space left on device)
+         could not be written (e.g. no space left on device); a pack: a member stopped so
+         (the others finished)
     2    refused at start: a bad config value, a folder holding another config (or any run
          with resume=never), a folder that is not writable; a rejected config leaves no folder
     3    the folder is in use by another live process (host, pid and since when are named)
@@ -19,6 +24,7 @@ Exit codes (every failure is one line on stderr, `error: ...`):
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 from pathlib import Path
@@ -29,6 +35,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from muscoord.config import CONF_DIR, ConfigError
+from muscoord.pack import command_line_seeds, pack_folders, run_pack
 from muscoord.runlock import FolderInUse
 from muscoord.stopping import RunStopped
 from muscoord.training import TrainingError, run_training
@@ -59,13 +66,61 @@ def write_hydra_copy(cfg: DictConfig, run_dir: Path) -> None:
     (folder / "overrides.yaml").write_text(OmegaConf.to_yaml(hydra_cfg.overrides.task))
 
 
+def override_keys(hydra_cfg) -> set[str]:
+    """The keys set on the command line (`seed=3`, `+seed=3` and `~seed` all name seed)."""
+    return {o.split("=", 1)[0].lstrip("+~") for o in hydra_cfg.overrides.task}
+
+
+def train_pack(cfg: DictConfig, seeds: list[int], run_dir: Path) -> tuple[list[Path], list[dict]]:
+    """(member folders, results) of the pack of `seeds`: members in the solo folders beside
+    Hydra's run dir, which holds nothing of a pack (removed when empty); once the pack is
+    accepted, Hydra's record and pack.log (every member's lines) in .../seeds<s_0>-<s_1>-..."""
+    pack_dir, member_dirs = pack_folders(run_dir, seeds)
+    handlers = []
+
+    def accept():
+        pack_dir.mkdir(parents=True, exist_ok=True)
+        write_hydra_copy(cfg, pack_dir)
+        handler = logging.FileHandler(pack_dir / "pack.log")
+        handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
+        logging.getLogger("muscoord").addHandler(handler)
+        handlers.append(handler)
+
+    try:
+        return member_dirs, run_pack(cfg, seeds, member_dirs, on_accept=accept)
+    finally:
+        for handler in handlers:
+            logging.getLogger("muscoord").removeHandler(handler)
+            handler.close()
+        remove_if_empty(run_dir)
+
+
+def remove_if_empty(folder: Path) -> None:
+    try:
+        folder.rmdir()  # only an empty folder: the one Hydra made before any check
+    except OSError:
+        pass
+
+
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
 def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
     run_dir = Path(hydra_cfg.runtime.output_dir)
     torch.set_num_threads(torch_threads(hydra_cfg.launcher))
+    keys = override_keys(hydra_cfg)
     try:
-        results = run_training(cfg, run_dir, on_accept=lambda: write_hydra_copy(cfg, run_dir))
+        try:
+            seeds = command_line_seeds(cfg, keys)
+        except ConfigError:
+            remove_if_empty(run_dir)
+            raise
+        if seeds is None:
+            run_dirs = [run_dir]
+            results = [run_training(cfg, run_dir, on_accept=lambda: write_hydra_copy(cfg, run_dir))]
+        else:
+            if "frames_per_batch" not in keys:
+                cfg.frames_per_batch = 1  # SPEC §7: one gradient step right after each env step
+            run_dirs, results = train_pack(cfg, seeds, run_dir)
     except RunStopped as stop:
         print(f"stopped: {stop}", file=sys.stderr)
         sys.exit(stop.exit_code)
@@ -81,9 +136,10 @@ def main(cfg: DictConfig) -> float:
     except OSError as err:  # a file of the run could not be read or written
         print(f"error: {run_dir}: {err}", file=sys.stderr)
         sys.exit(EXIT_FAILED)
-    print(f"{run_dir}: success {100 * results['success_rate']:.0f}%, normalized return "
-          f"{results['normalized_return_mean']:.3f} ± {results['normalized_return_std']:.3f}")
-    return float(results["normalized_return_mean"])
+    for folder, result in zip(run_dirs, results):
+        print(f"{folder}: success {100 * result['success_rate']:.0f}%, normalized return "
+              f"{result['normalized_return_mean']:.3f} ± {result['normalized_return_std']:.3f}")
+    return sum(float(r["normalized_return_mean"]) for r in results) / len(results)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ from muscoord.packed_sac import PackedSAC
 from muscoord.runlock import FolderInUse, RunLock
 from muscoord.stopping import RunStopped
 from muscoord.training import TrainingError
-from test_training import cfg_of, read_frames
+from test_training import cfg_of, read_frames, run_cli
 
 ROOT = Path(__file__).resolve().parent.parent
 PACK = ["logger=none", "progress=false", "freq=20", "total_frames=300", "algo.hidden=[32,32]", "algo.batch_size=32",
@@ -412,3 +412,42 @@ def test_kill_9_and_resume_of_a_pack(tmp_path):
         log = (run / "train.log").read_text()
         assert "resuming" in log and "took over the lock" in log
         assert json.loads((run / "results.json").read_text())["total_frames"] == 400
+
+
+# ---------------------------------------------------------------------------- the command line
+CLI = [o for o in PACK if o != "frames_per_batch=1"]  # a pack's default: one update per env step
+
+
+def test_seeds_on_the_command_line_train_a_pack(tmp_path):
+    proc = run_cli(*CLI, "total_frames=200", "eval.interval=100", "eval.final_stochastic=false", "seeds=[2,1]",
+                   f"hydra.run.dir={tmp_path / 'seed0'}", timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["seed1", "seed2", "seeds2-1"]  # Hydra's seed0: removed
+    for seed in (2, 1):
+        run = tmp_path / f"seed{seed}"
+        assert json.loads((run / "results.json").read_text())["seed"] == seed
+        config = OmegaConf.load(run / "config.yaml")
+        assert (config.seed, config.seeds, config.frames_per_batch) == (seed, None, 1)
+        assert f"{run}: success" in proc.stdout
+    pack = tmp_path / "seeds2-1"
+    assert sorted(p.name for p in pack.iterdir()) == [".hydra", "pack.log"]
+    assert "seeds=[2,1]" in (pack / ".hydra" / "overrides.yaml").read_text()
+    log = (pack / "pack.log").read_text()
+    assert "muscoord.pack.seed2" in log and "muscoord.pack.seed1" in log
+
+
+@pytest.mark.parametrize("args,words", [
+    (["seeds=[]"], ["seeds is empty"]),
+    (["seeds=[1,1]"], ["repeats a seed"]),
+    (["seeds=[1,a]"], ["'a'", "integer"]),
+    (["seeds=[1,2]", "seed=3"], ["seeds=[1, 2] and seed=3 given together"]),
+])
+def test_bad_seeds_on_the_command_line_write_nothing(tmp_path, args, words):
+    proc = run_cli(*CLI, *args, f"hydra.run.dir={tmp_path / 'seed0'}", timeout=120)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    last = [line for line in proc.stderr.splitlines() if line.strip()][-1]
+    assert last.startswith("error: ") and "Traceback" not in proc.stderr
+    for word in words:
+        assert word in last, last
+    assert list(tmp_path.iterdir()) == []
+
