@@ -208,10 +208,13 @@ def _read(path: Path, required, map_location) -> tuple[dict | None, str]:
         return None, _first_line(err)
     if not isinstance(state, dict):
         return None, f"holds a {type(state).__name__}, not a checkpoint dict"
-    missing = [key for key in required if key not in state]
+    # a key, or a tuple of keys of which one will do (("sac", "packed_sac"): a solo or a pack member's learner)
+    missing = [key for key in required
+               if not (any(k in state for k in key) if isinstance(key, tuple) else key in state)]
     if missing:
         frames = f" (frame {state['frames']})" if "frames" in state else ""
-        return None, f"lacks {', '.join(repr(k) for k in missing)}{frames}"
+        names = [" or ".join(repr(k) for k in key) if isinstance(key, tuple) else repr(key) for key in missing]
+        return None, f"lacks {', '.join(names)}{frames}"
     return state, ""
 
 

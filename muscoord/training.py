@@ -67,7 +67,9 @@ RESUMABLE_KEYS = ("resume", "progress", "device", "logger", "eval.final_episodes
                   "algo.fast_loss", "algo.fused_adam", "algo.num_threads", "algo.compile",
                   "algo.compile_mode", "algo.cudagraphs",
                   # package versions and git revision of the code (muscoord.provenance): recorded, not compared
-                  "provenance")
+                  "provenance",
+                  # how often metrics.csv gets a row, and the pack a run trained in: not what it learns
+                  "metrics_interval", "seeds")
 # Keys a checkpoint must hold to go on training from it (load_policy needs "sac" and "frames").
 RESUME_KEYS = ("frames", "wall_time_s", "sac", "rng", "train_episodes")
 
@@ -609,7 +611,7 @@ def load_policy(run_dir: str | Path, device="cpu"):
     loaded = None
     if (run_dir / CONFIG).exists():
         try:
-            loaded = load_checkpoint(run_dir / CHECKPOINT, ("sac", "frames"), map_location=device)
+            loaded = load_checkpoint(run_dir / CHECKPOINT, (("sac", "packed_sac"), "frames"), map_location=device)
         except CheckpointError as err:
             raise ConfigError(str(err)) from None
     if loaded is None:
@@ -625,6 +627,10 @@ def load_policy(run_dir: str | Path, device="cpu"):
             run_dir, ", ".join(f"task.{key}={OmegaConf.select(defaults, key)!r}" for key in filled),
         )
     cfg.task = OmegaConf.merge(defaults, cfg.task)
+    if "packed_sac" in state:  # a member of a pack (muscoord.pack): the same actor, from its stacked slice
+        from muscoord.pack import member_policy
+
+        return cfg, member_policy(cfg.algo, state, device=device), int(state["frames"])
     probe = build_env(cfg, num_envs=1, seed=0, device=device)
     sac = make_sac(cfg.algo, obs_dim=probe.observation_spec["observation"].shape[-1],
                    action_dim=probe.action_spec.shape[-1], gamma=float(cfg.algo.gamma), device=device)

@@ -133,6 +133,24 @@ def test_a_members_checkpoint_gives_back_its_policy(packs):
     assert again["returns"] and again["return_mean"] == pytest.approx(results["return_mean"], rel=1e-6)
 
 
+def test_runners_evaluate_reads_a_member_as_it_reads_a_solo_run(packs, tmp_path):
+    """`python -m runners.evaluate run=<member folder>` (through training.load_policy) on the
+    member's final terrains gives its results.json again; no change in how it is called."""
+    from muscoord.evaluation import eval_seeds
+
+    run = packs["first"][0] / "seed1"
+    results = json.loads((run / "results.json").read_text())
+    final_seed = eval_seeds(1, int(OmegaConf.load(run / "config.yaml").eval.seed_offset)).final
+    out = tmp_path / "evaluation.json"
+    proc = subprocess.run([sys.executable, "-m", "runners.evaluate", f"run={run}", "episodes=2",
+                           f"seed={final_seed}", f"out={out}"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    again = json.loads(out.read_text())
+    assert again["trained_frames"] == 300
+    assert again["return_mean"] == pytest.approx(results["return_mean"], rel=1e-6)
+    assert again["success_rate"] == results["success_rate"]
+
+
 # ---------------------------------------------------------------------------- independence
 def test_a_member_does_not_depend_on_its_pack(packs):
     alone = packs["alone"][0] / "seed3"
