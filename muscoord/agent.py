@@ -197,6 +197,15 @@ def _reference_losses(loss: SACLoss):
     return compute
 
 
+def critic_distance(a: torch.Tensor, b: torch.Tensor, loss_function: str) -> torch.Tensor:
+    """Elementwise critic loss between Q and its target, as SACLoss's `loss_function`: l2, l1, smooth_l1."""
+    if loss_function == "l2":
+        return (a - b) ** 2
+    if loss_function == "l1":
+        return (a - b).abs()
+    return F.smooth_l1_loss(a, b, reduction="none")
+
+
 class _FastSACLoss:
     """SACLoss (v2, twin critics, delayed target critics, auto α) on plain tensors.
 
@@ -270,11 +279,7 @@ class _FastSACLoss:
         return safetanh_noeps(u), (log_normal - log_det).sum(-1)
 
     def _distance(self, a, b):
-        if self.loss_function == "l2":
-            return (a - b) ** 2
-        if self.loss_function == "l1":
-            return (a - b).abs()
-        return F.smooth_l1_loss(a, b, reduction="none")
+        return critic_distance(a, b, self.loss_function)
 
     def __call__(self, obs, action, reward, next_obs, done, terminated):  # done: unused, as in SACLoss
         log_alpha = self.loss.log_alpha

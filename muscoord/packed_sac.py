@@ -47,7 +47,7 @@ from torchrl.data import Bounded
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
 from torchrl.modules.distributions.utils import safetanh_noeps
 
-from muscoord.agent import LOSS_KEYS
+from muscoord.agent import LOSS_KEYS, critic_distance
 from muscoord.config import ConfigError, check_choice
 
 PRECISIONS = ("fp32", "bf16")
@@ -221,11 +221,7 @@ class PackedSAC:
         return self._mlp(layers, x).view(K, 2, B)
 
     def _distance(self, a, b):
-        if self.loss_function == "l2":
-            return (a - b) ** 2
-        if self.loss_function == "l1":
-            return (a - b).abs()
-        return F.smooth_l1_loss(a, b, reduction="none")
+        return critic_distance(a, b, self.loss_function)
 
     # ------------------------------------------------------------------ acting
     @torch.no_grad()
