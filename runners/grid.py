@@ -1,11 +1,13 @@
-"""List an experiment grid's jobs and how far each got, without running anything.
+"""List an experiment grid's runs and how far each got, without running anything.
 
-    python -m runners.grid experiment=monoped_grid            # 600 jobs, one line each
+    python -m runners.grid experiment=monoped_grid            # 600 runs (120 packs), one line each
     python -m runners.grid experiment=biped_grid --summary    # counts only
 
-Each line: status (done | partial <frames> | pending), the run folder, the overrides.
-The jobs are those `python -m runners.train -m experiment=<name>` launches (Hydra's
-basic sweeper expansion of the experiment's hydra.sweeper.params).
+Each line: status (done | partial <frames> | pending), the run folder, the pack it trains
+in (`pack seeds0-1-2-3-4`, `solo` for a job of one seed), the job's overrides. The jobs
+are those `python -m runners.train -m experiment=<name>` launches (Hydra's basic sweeper
+expansion of the experiment's hydra.sweeper.params and the overrides given); a packed
+job (seeds=[...]) is one line per member, in the member's own folder.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import sys
 from pathlib import Path
 
 from muscoord.config import ConfigError
-from muscoord.grid import experiments, grid_jobs, job_folders
+from muscoord.grid import experiments, grid_jobs, grid_runs
 
 
 def status(folder: Path) -> str:
@@ -40,18 +42,20 @@ def main(argv=None) -> None:
     name = args.experiment.removeprefix("experiment=")
     try:
         jobs = grid_jobs(name, args.overrides)
+        runs = grid_runs(name, jobs)
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     counts = {"done": 0, "partial": 0, "pending": 0}
-    folders = job_folders(name, [[*args.overrides, *job] for job in jobs])
-    for job, folder in zip(jobs, folders):
-        state = status(folder)
+    for run in runs:
+        state = status(run.folder)
         counts[state.split()[0]] += 1
         if not args.summary:
-            print(f"{state:<14} {folder}  {' '.join(job)}")
-    print(f"{name}: {len(jobs)} jobs: {counts['done']} done, {counts['partial']} partial, "
-          f"{counts['pending']} pending")
+            pack = f"pack {run.pack.name}" if run.pack is not None else "solo"
+            print(f"{state:<14} {run.folder}  {pack:<20} {' '.join(run.job)}")
+    packs = len({run.pack for run in runs if run.pack is not None})
+    print(f"{name}: {len(jobs)} jobs ({packs} packs), {len(runs)} runs: {counts['done']} done, "
+          f"{counts['partial']} partial, {counts['pending']} pending")
 
 
 if __name__ == "__main__":

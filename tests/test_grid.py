@@ -1,13 +1,18 @@
-"""Issue 4: the experiment grids expand to exactly the SPEC §8 runs."""
+"""Issue 4: the experiment grids expand to exactly the SPEC §8 runs; issue 12 item 6: each
+job packs the seeds of its cell, and every member runs in the folder its solo run used."""
 
+import csv
 import itertools
+import json
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from muscoord.grid import grid_jobs, job_folder, job_folders
+from muscoord.config import ConfigError
+from muscoord.grid import grid_jobs, grid_runs, job_folder, job_folders
 
 ROOT = Path(__file__).resolve().parent.parent
 CONTROLLERS = ["mc", "mo", "fi200", "fi300", "fi600", "fi900"]
@@ -24,32 +29,76 @@ def product(**axes):
             for values in itertools.product(*(axes[k] for k in keys))}
 
 
-@pytest.mark.parametrize(
-    "experiment,size,axes",
-    [
-        ("monoped_grid", 600, dict(controller=CONTROLLERS, freq=["20", "10", "5", "3"],
-                                   obs=["nominal", "delayed", "partial", "delayed_partial", "substituted"],
-                                   seed=SEEDS)),
-        ("biped_grid", 180, dict(controller=CONTROLLERS, freq=["10", "5", "3"],
-                                 obs=["nominal", "substituted"], seed=SEEDS)),
-        ("smoke_grid", 8, dict(controller=["mc", "fi300"], freq=["20", "10"], obs=["nominal"],
-                               seed=["0", "1"])),
-        ("mass_sensitivity", 60, {"controller": ["mc", "mo", "fi300", "fi900"],
-                                  "task.density": ["1000", "2000", "4500"], "seed": SEEDS}),
-        ("mass_sensitivity_smoke", 12, {"controller": ["mc", "mo", "fi300", "fi900"],
-                                        "task.density": ["1000", "2000", "4500"], "seed": ["0"]}),
-    ],
-)
+PACK5 = ["[0,1,2,3,4]"]
+GRIDS = [
+    ("monoped_grid", 120, dict(controller=CONTROLLERS, freq=["20", "10", "5", "3"],
+                               obs=["nominal", "delayed", "partial", "delayed_partial", "substituted"],
+                               seeds=PACK5)),
+    ("biped_grid", 36, dict(controller=CONTROLLERS, freq=["10", "5", "3"], obs=["nominal", "substituted"],
+                            seeds=PACK5)),
+    ("smoke_grid", 4, dict(controller=["mc", "fi300"], freq=["20", "10"], obs=["nominal"], seeds=["[0,1]"])),
+    ("mass_sensitivity", 12, {"controller": ["mc", "mo", "fi300", "fi900"],
+                              "task.density": ["1000", "2000", "4500"], "seeds": PACK5}),
+    ("mass_sensitivity_smoke", 12, {"controller": ["mc", "mo", "fi300", "fi900"],
+                                    "task.density": ["1000", "2000", "4500"], "seeds": ["[0]"]}),
+]
+RUNS = {"monoped_grid": 600, "biped_grid": 180, "smoke_grid": 8, "mass_sensitivity": 60,
+        "mass_sensitivity_smoke": 12}
+
+
+@pytest.mark.parametrize("experiment,size,axes", GRIDS)
 def test_grid_sizes_and_members(experiment, size, axes):
     jobs = grid_jobs(experiment)
     assert len(jobs) == size
     assert members(jobs) == product(**axes)
 
 
+def solo_jobs(runs):
+    """Each run as the solo job of today: its job with seed=<s> instead of seeds=[...]."""
+    return [[o for o in run.job if not o.startswith("seeds=")] + [f"seed={run.seed}"] for run in runs]
+
+
+@pytest.mark.parametrize("experiment", [g[0] for g in GRIDS])
+def test_every_member_runs_in_its_solo_folder(experiment):
+    # the folders of the grid before packing: the report and the skip of finished runs find them
+    runs = grid_runs(experiment, grid_jobs(experiment))
+    assert len(runs) == RUNS[experiment] == len({r.folder for r in runs})
+    assert [r.folder for r in runs] == job_folders(experiment, solo_jobs(runs))
+    for run in runs:
+        assert run.folder.name == f"seed{run.seed}"
+        assert run.pack is not None and run.pack.parent == run.folder.parent
+
+
+def test_member_folders_spelled_out():
+    runs = grid_runs("monoped_grid", grid_jobs("monoped_grid"))
+    first = [r for r in runs if r.job == runs[0].job]
+    assert [str(r.folder) for r in first] == [f"outputs/sweeps/monoped/nominal/20hz/mc/seed{s}" for s in range(5)]
+    assert {str(r.pack) for r in first} == {"outputs/sweeps/monoped/nominal/20hz/mc/seeds0-1-2-3-4"}
+    mass = grid_runs("mass_sensitivity", grid_jobs("mass_sensitivity"))
+    assert Path("outputs/mass_sensitivity/monoped/nominal/3hz/fi900/density2000/seed3") in {r.folder for r in mass}
+    # one member folder against a full Hydra composition of today's solo job
+    run = [r for r in mass if r.seed == 3][-1]
+    assert run.folder == _composed_folder("mass_sensitivity", solo_jobs([run])[0])
+
+
+def test_command_line_overrides_replace_swept_values():
+    # as Hydra's BasicSweeper: a value given on the command line replaces the swept one
+    solo = grid_jobs("smoke_grid", ["seeds=null", "seed=0,1"])
+    assert len(solo) == 8 and all("seeds=null" in job for job in solo)
+    runs = grid_runs("smoke_grid", solo)
+    assert {r.pack for r in runs} == {None}
+    assert [r.folder for r in runs] == job_folders("smoke_grid", solo)
+    two = grid_jobs("smoke_grid", ["seeds=[3,4]", "total_frames=100"])
+    assert len(two) == 4 and all("seeds=[3,4]" in j and "total_frames=100" in j for j in two)
+    assert {r.folder.name for r in grid_runs("smoke_grid", two)} == {"seed3", "seed4"}
+    with pytest.raises(ConfigError, match="seed=3 given together"):
+        grid_runs("smoke_grid", grid_jobs("smoke_grid", ["seed=3"]))
+
+
 def test_every_smoke_job_has_its_own_folder():
     folders = job_folders("smoke_grid", grid_jobs("smoke_grid"))
-    assert len(set(folders)) == 8
-    assert folders[0] == Path("outputs/smoke/monoped/nominal/20hz/mc/seed0")
+    assert len(set(folders)) == 4
+    assert folders[0] == Path("outputs/smoke/monoped/nominal/20hz/mc/seed0")  # Hydra's; the pack's: seeds0-1
 
 
 def test_biped_grid_uses_the_biped():
@@ -57,19 +106,46 @@ def test_biped_grid_uses_the_biped():
     assert folder.parts[:3] == ("outputs", "sweeps", "biped")
 
 
-def test_grid_listing_cli():
-    proc = subprocess.run([sys.executable, "-m", "runners.grid", "experiment=smoke_grid", "--summary"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+def run_cli(args, cwd, timeout=120):
+    return subprocess.run([sys.executable, "-m", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout, env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
+def test_grid_listing_cli(tmp_path):
+    proc = run_cli(["runners.grid", "experiment=smoke_grid"], tmp_path)
     assert proc.returncode == 0, proc.stderr
-    assert "smoke_grid: 8 jobs" in proc.stdout
-    bad = subprocess.run([sys.executable, "-m", "runners.grid", "experiment=nope"], cwd=ROOT,
-                         capture_output=True, text=True, timeout=120)
+    lines = proc.stdout.splitlines()
+    assert lines[-1] == "smoke_grid: 4 jobs (4 packs), 8 runs: 0 done, 0 partial, 8 pending"
+    assert lines[0].split() == ["pending", "outputs/smoke/monoped/nominal/20hz/mc/seed0", "pack", "seeds0-1",
+                                "controller=mc", "freq=20", "obs=nominal", "seeds=[0,1]"]
+    assert lines[1].split()[:4] == ["pending", "outputs/smoke/monoped/nominal/20hz/mc/seed1", "pack", "seeds0-1"]
+    # statuses read per member folder: one member done, the other partway
+    cell = tmp_path / "outputs/smoke/monoped/nominal/20hz/mc"
+    (cell / "seed1").mkdir(parents=True)
+    (cell / "seed1/results.json").write_text("{}")
+    (cell / "seed0").mkdir()
+    (cell / "seed0/metrics.csv").write_text("frames,wall_time_s\n50,1.0\n150,2.0\n")
+    proc = run_cli(["runners.grid", "experiment=smoke_grid"], tmp_path)
+    lines = proc.stdout.splitlines()
+    assert lines[0].split()[:3] == ["partial", "150", "outputs/smoke/monoped/nominal/20hz/mc/seed0"]
+    assert lines[1].split()[:2] == ["done", "outputs/smoke/monoped/nominal/20hz/mc/seed1"]
+    assert lines[-1] == "smoke_grid: 4 jobs (4 packs), 8 runs: 1 done, 1 partial, 6 pending"
+    solo = run_cli(["runners.grid", "experiment=smoke_grid", "seeds=null", "seed=0,1", "--summary"], tmp_path)
+    assert solo.stdout.strip() == "smoke_grid: 8 jobs (0 packs), 8 runs: 1 done, 1 partial, 6 pending"
+
+
+def test_grid_listing_cli_errors(tmp_path):
+    both = run_cli(["runners.grid", "experiment=smoke_grid", "seed=3"], tmp_path)
+    assert both.returncode == 2 and both.stderr.startswith("error: seeds=[0, 1] and seed=3 given together")
+    assert len(both.stderr.strip().splitlines()) == 1
+    bad = run_cli(["runners.grid", "experiment=nope"], tmp_path)
     assert bad.returncode == 2 and "monoped_grid" in bad.stderr
 
 
 def test_mass_sensitivity_runs_are_3hz_nominal_and_apart():
-    jobs = [j for j in grid_jobs("mass_sensitivity") if "seed=0" in j and "controller=mc" in j]
-    folders = job_folders("mass_sensitivity", jobs)
+    runs = [r for r in grid_runs("mass_sensitivity", grid_jobs("mass_sensitivity"))
+            if r.seed == 0 and "controller=mc" in r.job]
+    folders = [r.folder for r in runs]
     assert len(set(folders)) == 3
     assert all("3hz" in f.parts and "nominal" in f.parts for f in folders)
     assert {f.parts[-2] for f in folders} == {"density1000", "density2000", "density4500"}
@@ -107,3 +183,59 @@ def test_job_folders_equal_one_composition_per_job():
     expected = [_composed_folder("mass_sensitivity_smoke", job) for job in jobs]
     assert job_folders("mass_sensitivity_smoke", jobs) == expected
     assert len(set(expected)) == len(expected)  # every job its own folder: each override counts
+    # a seeds list set by one job is taken back before the next (grid_runs reads it per job)
+    runs = grid_runs("mass_sensitivity_smoke", [["controller=mc", "seeds=[5,6]"],
+                                                ["controller=mc", "seeds=null", "seed=1"]])
+    assert [(r.seed, r.pack is None) for r in runs] == [(5, False), (6, False), (1, True)]
+
+
+# ---------------------------------------------------------------------------- a real packed grid
+TINY = ["total_frames=60", "algo.warmup_frames=30", "eval.interval=30", "eval.episodes=1",
+        "checkpoint.interval=30", "eval.final_episodes=1", "eval.final_stochastic=false"]
+SMOKE = ["runners.train", "-m", "experiment=smoke_grid", "hydra/launcher=joblib", *TINY]
+
+
+def files_of(root: Path) -> dict:
+    """Every file below root: (size, mtime_ns, content) by path."""
+    return {p: (p.stat().st_size, p.stat().st_mtime_ns, p.read_bytes()) for p in root.rglob("*") if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def smoke_grid_run(tmp_path_factory):
+    """`python -m runners.train -m experiment=smoke_grid hydra/launcher=joblib` at a tiny budget."""
+    cwd = tmp_path_factory.mktemp("smoke_grid")
+    proc = run_cli(SMOKE, cwd, timeout=300)
+    return cwd, proc
+
+
+def test_packed_smoke_grid_trains_every_member_in_its_folder(smoke_grid_run):
+    cwd, proc = smoke_grid_run
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    runs = grid_runs("smoke_grid", grid_jobs("smoke_grid", TINY))
+    assert len(runs) == 8
+    for run in runs:
+        folder = cwd / run.folder
+        results = json.loads((folder / "results.json").read_text())
+        assert results["seed"] == run.seed and results["episodes"] == 1
+        saved = (folder / "config.yaml").read_text()
+        assert f"seed: {run.seed}\n" in saved and "total_frames: 60\n" in saved
+        assert (cwd / run.pack / "pack.log").exists()  # the pack's own record, beside its members
+        with (folder / "metrics.csv").open() as f:
+            last = list(csv.DictReader(f))[-1]
+        assert last["frames"] == "60" and float(last["loss_qvalue"]) > 0  # it learned past its warm-up
+    assert sorted(p.name for p in (cwd / "outputs/smoke/monoped/nominal/10hz/fi300").iterdir()) == \
+        ["seed0", "seed1", "seeds0-1"]
+    listing = run_cli(["runners.grid", "experiment=smoke_grid", *TINY, "--summary"], cwd)
+    assert listing.stdout.strip() == "smoke_grid: 4 jobs (4 packs), 8 runs: 8 done, 0 partial, 0 pending"
+
+
+def test_packed_smoke_grid_rerun_repeats_nothing(smoke_grid_run):
+    cwd, first = smoke_grid_run
+    assert first.returncode == 0, first.stderr[-2000:]
+    sweep = cwd / "outputs/smoke"
+    before = {p: v for p, v in files_of(sweep).items() if p.name != "multirun.yaml"}  # Hydra rewrites that one
+    proc = run_cli(SMOKE, cwd, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    after = {p: v for p, v in files_of(sweep).items() if p.name != "multirun.yaml"}
+    assert after == before  # no file written, touched or added: every member skipped
+    assert (proc.stdout + proc.stderr).count("is complete (results.json present): nothing to do") == 8

@@ -1,13 +1,13 @@
 # @package _global_
-# mass_sensitivity at a tiny budget and one seed (12 runs of 300 control steps) to try
-# the study's machinery and its report page here. Not a result.
+# mass_sensitivity at a tiny budget and one seed (12 runs of 300 control steps, each a
+# pack of seed 0 alone, as the study's jobs are packs) to try the study's machinery and
+# its report page here. Not a result.
 #   python -m runners.train -m experiment=mass_sensitivity_smoke hydra/launcher=joblib
 defaults:
   - mass_sensitivity
   - override /logger: none
 
 total_frames: 300
-frames_per_batch: 50
 progress: false
 algo:
   warmup_frames: 150
@@ -23,4 +23,4 @@ hydra:
     dir: outputs/mass_sensitivity_smoke
   sweeper:
     params:
-      seed: 0
+      seeds: "[0]"

@@ -1,8 +1,9 @@
-# Parallel runs on one machine (hydra-joblib-launcher). Each job gets
-# cpu_count / n_jobs torch threads (runners.train reads n_jobs), so jobs do not
-# oversubscribe the cores. Change with hydra.launcher.n_jobs=K.
+# Parallel jobs on one machine (hydra-joblib-launcher). A job is one process: a solo run,
+# or a pack (seeds=[...], the grids' default) training its K seeds' learners together.
+# Each job gets cpu_count / n_jobs torch threads (runners.train reads n_jobs), so jobs do
+# not oversubscribe the cores. Change with hydra.launcher.n_jobs=K.
 _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
-n_jobs: 2                   # concurrent runs; one per core is right for 1-env runs
+n_jobs: 2                   # concurrent processes (packs or solo runs): one per core, 1 torch thread each
 backend: null
 prefer: processes
 require: null

@@ -1,5 +1,6 @@
 # The submitit machinery on this machine: the same code path as Slurm (pickled jobs,
-# requeue-on-timeout), runs as local processes. Good for trying a cluster setup.
+# requeue-on-timeout), jobs (packs or solo runs) as local processes. Good for trying a
+# cluster setup.
 _target_: hydra_plugins.hydra_submitit_launcher.submitit_launcher.LocalLauncher
 submitit_folder: ${hydra.sweep.dir}/.submitit/%j
 timeout_min: 720

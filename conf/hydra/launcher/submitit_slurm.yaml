@@ -1,14 +1,18 @@
-# A Slurm cluster (hydra-submitit-launcher): one job array, one task per run.
-# A run killed by its time limit or preempted is requeued (max_num_timeout times) and
-# resumes from its checkpoint, since runners.train resumes a run folder by default.
+# A Slurm cluster (hydra-submitit-launcher): one job array, one task per job. The grids'
+# jobs are packs: one process training the 5 seeds of a cell (seeds=[0,1,2,3,4]), so the
+# figures below are for a pack of 5 (a solo job, seeds=null seed=N, needs less of each).
+# A job killed by its time limit or preempted is requeued (max_num_timeout times) and
+# every member resumes from its own checkpoint, since runners.train resumes by default.
 # Typical overrides: hydra.launcher.partition=cpu hydra.launcher.account=myproj
 _target_: hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher
 submitit_folder: ${hydra.sweep.dir}/.submitit/%j
-timeout_min: 720            # 12 h per run; a 100k-frame run takes about 1-2 h on 2 cores
-cpus_per_task: 2            # torch threads per run follow this
+timeout_min: 360            # 6 h per pack; 100k frames x 5 learners take ~1.4 h at 1 thread (derived:
+                            # ~10 ms wall per learner-frame, README "How long the study takes")
+cpus_per_task: 2            # torch threads of the pack follow this (its K learners' batched matmuls)
 gpus_per_node: null
 tasks_per_node: 1
-mem_gb: 8
+mem_gb: 4                   # a pack of 5: 0.45 GB measured at a tiny budget (biped), + its 5 replay
+                            # buffers at 100k frames, <= 0.4 GB (biped, mirrored; derived)
 nodes: 1
 name: ${hydra.job.name}
 stderr_to_stdout: false
@@ -26,5 +30,5 @@ account: null
 signal_delay_s: 120
 max_num_timeout: 5          # requeues after timeout or preemption
 additional_parameters: {}
-array_parallelism: 256      # runs at once
+array_parallelism: 256      # jobs (packs) at once
 setup: null
