@@ -31,8 +31,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-TOTAL = 3000
-TINY = ["logger=none", "progress=false", "freq=20", f"total_frames={TOTAL}", "algo.hidden=[32,32]",
+TOTAL = 2000
+# one torch thread: two OpenMP threads on a loaded 2-core machine make these small updates ~20x slower
+TINY = ["logger=none", "progress=false", "freq=20", f"total_frames={TOTAL}", "algo.hidden=[32,32]", "algo.num_threads=1",
         "algo.batch_size=32", "algo.warmup_frames=200", "eval.interval=1000", "eval.episodes=2",
         "eval.final_episodes=2", "eval.final_stochastic=false", "checkpoint.interval=400"]
 
@@ -172,7 +173,7 @@ def probe_kills(tmp: Path) -> list[Outcome]:
     out = [
         kill_at("kill9_warmup", "kill -9 during the random warm-up", lambda r: 0 < len(frames(r)) and frames(r)[-1] < 200, tmp),
         kill_at("kill9_training", "kill -9 between checkpoints, mid-training",
-                lambda r: (r / "checkpoint.pt").exists() and frames(r) and frames(r)[-1] >= 1300, tmp),
+                lambda r: (r / "checkpoint.pt").exists() and frames(r) and frames(r)[-1] >= 900, tmp),
         kill_at("kill9_final_eval", "kill -9 in the final evaluation (all frames trained)",
                 lambda r: frames(r) and frames(r)[-1] == TOTAL and not (r / "results.json").exists(), tmp),
     ]
@@ -196,7 +197,7 @@ def probe_signal(sig: signal.Signals, tmp: Path) -> Outcome:
     run = tmp / name
     proc = start(run)
     what = f"{sig.name} mid-training"
-    if not wait_for(lambda: frames(run) and frames(run)[-1] >= 900, proc):
+    if not wait_for(lambda: frames(run) and frames(run)[-1] >= 700, proc):
         proc.kill()
         return Outcome(name, what, "moment not reached", False)
     proc.send_signal(sig)
@@ -247,7 +248,7 @@ def probe_torn_row(tmp: Path) -> Outcome:
     name, what = "torn_metrics_row", "kill -9, then a half-written last row in metrics.csv"
     run = tmp / name
     proc = start(run)
-    wait_for(lambda: (run / "checkpoint.pt").exists() and frames(run) and frames(run)[-1] >= 1000, proc)
+    wait_for(lambda: (run / "checkpoint.pt").exists() and frames(run) and frames(run)[-1] >= 700, proc)
     kill9(proc)
     with (run / "metrics.csv").open("a") as f:
         f.write("10")  # a row cut short by the kill, no newline

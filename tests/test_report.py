@@ -287,3 +287,29 @@ def test_a_run_whose_frames_repeat_or_go_back_is_flagged_not_finished(tmp_path, 
     assert "in 2 row(s), first at line 8: frame 1500 goes back after 3000" in read_metrics(seed2).disorder
     seed2.write_text("frames,wall_time_s\n500,1\n1000,2\n1000,2\n")
     assert "in 1 row(s), first at line 4: frame 1000 repeats after 1000" in read_metrics(seed2).disorder
+
+
+def test_a_sweep_whose_only_run_is_corrupt_still_reports(tmp_path, capsys):
+    """Every run of a task corrupt: no curve to draw, and the report says so instead of a
+    matplotlib trace (tests/fault_probes.py found this)."""
+    write_run(tmp_path, "monoped", "nominal", 5, "mc", 0, np.ones(10), np.ones(10, bool))
+    with (tmp_path / "monoped" / "nominal" / "5hz" / "mc" / "seed0" / "metrics.csv").open("a") as f:
+        f.write("1500,15.0,,\n")
+    main([str(tmp_path), "--out", str(tmp_path / "out")])
+    printed = capsys.readouterr().out.splitlines()[1]
+    assert printed.startswith("1 runs found: 0 finished, 0 failed, 0 unfinished, 0 crashed at start, 1 corrupt")
+    assert not list((tmp_path / "out").glob("curves_*"))
+
+
+def test_a_packs_own_folder_is_no_run(tmp_path, capsys):
+    """A pack's .../seeds0-1 folder (Hydra's record and pack.log, muscoord.pack) is neither a run
+    nor a run that crashed at start: its members are the seed<s> folders beside it."""
+    for seed in (0, 1):
+        write_run(tmp_path, "monoped", "nominal", 5, "mc", seed, np.ones(10), np.ones(10, bool))
+    record = tmp_path / "monoped" / "nominal" / "5hz" / "mc" / "seeds0-1"
+    (record / ".hydra").mkdir(parents=True)
+    (record / ".hydra" / "config.yaml").write_text("seeds: [0, 1]\n")
+    (record / "pack.log").write_text("2026-12-15 10:00:00,000 INFO training in a pack of seeds [0, 1]\n")
+    main([str(tmp_path), "--out", str(tmp_path / "out")])
+    printed = capsys.readouterr().out.splitlines()[1]
+    assert printed.startswith("2 runs found: 2 finished, 0 failed, 0 unfinished, 0 crashed at start, 0 corrupt")

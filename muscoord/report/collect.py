@@ -226,12 +226,17 @@ def _started(folder: Path) -> list[str]:
     return [f"{name}/" if name == HYDRA else name for name in STARTED if (folder / name).exists()]
 
 
+PACK_RECORD = "pack.log"  # what a pack's own folder holds beside Hydra's record (muscoord.pack)
+
+
 def load_run(folder: Path) -> Run | CrashedFolder | None:
     """The Run of a run folder; a CrashedFolder for one that crashed before saying what it is;
     None for a folder that is no run (no run's config.yaml, nothing a run leaves)."""
     started = _started(folder)
     ident = _identity(folder / CONFIG)
     crashed = None
+    if ident is None and (folder / PACK_RECORD).exists():
+        return None  # a pack's own folder (.../seeds0-1-2): Hydra's record and pack.log; its members are runs
     if ident is None:
         if not started:
             return None

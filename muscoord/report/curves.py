@@ -43,7 +43,10 @@ def seed_band(runs: list[Run]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
 
 
 def plot_task(runs: list[Run], out: Path) -> list[Path]:
-    """Write <out>.png and <out>.pdf for one task's runs; return the paths."""
+    """Write <out>.png and <out>.pdf for one task's runs; return the paths (none without runs,
+    e.g. when every run of the task is corrupt)."""
+    if not runs:
+        return []
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure  # no pyplot: no global state, whatever backend is set
 
