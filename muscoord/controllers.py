@@ -76,7 +76,10 @@ class ImpedanceController(Transform):
         self.n_biarticular = int(n_biarticular)
         self.k_max = float(k_max)
         if kind == "fi":
-            ok = stiffness is not None and np.isfinite(float(stiffness))
+            try:  # a number (not a bool, not text such as controller.stiffness=abc)
+                ok = not isinstance(stiffness, bool) and np.isfinite(float(stiffness))
+            except (TypeError, ValueError):
+                ok = False
             if not ok or not 0 < float(stiffness) <= fixed_k_max:
                 raise ConfigError(
                     f"controller.stiffness {stiffness!r} Nm/rad is out of range; FI-k allows "

@@ -120,7 +120,12 @@ def resolve_device(name: str) -> torch.device:
     """'auto' picks cuda when present, else cpu."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    device = torch.device(name)
+    try:
+        device = torch.device(name)
+    except (RuntimeError, TypeError):
+        raise ConfigError(f"unknown device {name!r}; allowed: auto, cpu, cuda, cuda:<index>") from None
+    if device.type not in ("cpu", "cuda"):
+        raise ConfigError(f"device {name!r}: muscoord runs on cpu or cuda; use device=auto, cpu or cuda")
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ConfigError(f"device {name!r} asked for but no CUDA device is present; use device=cpu or auto")
     return device
@@ -150,6 +155,8 @@ def validate(cfg: DictConfig) -> None:
             f"algo.warmup_frames={cfg.algo.warmup_frames}: nothing would be learnt"
         )
     check_choice("resume", cfg.resume, ("auto", "never"))
+    check_choice("algo.precision", str(cfg.algo.get("precision", "fp32")), ("fp32", "bf16"))
+    resolve_device(str(cfg.device))  # an unknown device, or cuda without one, before any folder
     check_logger(cfg)
 
 

@@ -49,6 +49,10 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     if args.repeats is not None and args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
+    if args.what != "step":  # env and train measure their own fixed rows
+        given = [f for f, v, d in (("--freq", args.freq, 3), ("--num-envs", args.num_envs, 1)) if v != d]
+        if given:
+            parser.error(f"{' and '.join(given)} apply to `bench step` only; `bench {args.what}` measures fixed rows")
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
           f"python {platform.python_version()}")
     ticks = cpu_ticks()

@@ -407,7 +407,7 @@ BAD_TRAIN = [
     "resume=maybe", "logger=foo", "device=cuda", "device=tpu", "eval.episodes=0", "eval.interval=0",
     "checkpoint.interval=-1", "frames_per_batch=0", "algo.batch_size=0", "task.density=-1", "task.init_z=0.01",
     "task.segments.thigh.length=-0.1", "task.target_velocity=abc", "task.healthy.z=[2,1]", "terrain=bumpy",
-    "algo.c_nu=10", "logger=wandb logger.mode=foo", "algo.precision=fp8", "foo=1",
+    "algo.c_nu=30", "logger=wandb logger.mode=foo", "algo.precision=fp8", "foo=1",
     "task=biped task.cross_margin=-1", "seeds=[]", "seeds=[1,1]", "seeds=[a]", "seed=1 seeds=[1,2]",
 ]
 

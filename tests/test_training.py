@@ -97,6 +97,9 @@ def run_cli(*args, timeout=300):
         (["task=biped", "obs=partial"], ["partial", "biped"]),
         (["seed=-1"], ["seed", "-1"]),
         (["seed=abc"], ["seed", "'abc'"]),
+        (["controller=fi", "controller.stiffness=abc"], ["controller.stiffness", "'abc'", "0 < k <= 1800"]),
+        (["device=tpu"], ["device 'tpu'", "auto, cpu"]),
+        (["algo.precision=fp8"], ["precision 'fp8'", "fp32, bf16"]),
     ],
 )
 def test_bad_config_fails_at_start(tmp_path, args, words):
