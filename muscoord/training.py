@@ -32,6 +32,7 @@ from typing import Callable
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import InterpolationResolutionError
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
@@ -133,6 +134,11 @@ def resolve_device(name: str) -> torch.device:
 
 def validate(cfg: DictConfig) -> None:
     """Clear errors for values that would otherwise fail deep inside the run."""
+    try:  # a resolver's ConfigError (algo.gamma's discount, e.g. algo.c_nu=30 at 20 Hz) surfaces here
+        OmegaConf.to_container(cfg, resolve=True)
+    except InterpolationResolutionError as err:
+        cause = err.__cause__
+        raise ConfigError(str(cause) if isinstance(cause, ConfigError) else str(err).splitlines()[0]) from None
     def positive_int(name, value):
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise ConfigError(f"{name} must be a positive integer, got {value!r}")

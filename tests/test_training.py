@@ -100,6 +100,7 @@ def run_cli(*args, timeout=300):
         (["controller=fi", "controller.stiffness=abc"], ["controller.stiffness", "'abc'", "0 < k <= 1800"]),
         (["device=tpu"], ["device 'tpu'", "auto, cpu"]),
         (["algo.precision=fp8"], ["precision 'fp8'", "fp32, bf16"]),
+        (["algo.c_nu=30"], ["discount", "c_nu=30", "(0, 1)"]),
     ],
 )
 def test_bad_config_fails_at_start(tmp_path, args, words):
