@@ -42,7 +42,7 @@ from torchrl.envs.utils import ExplorationType, exploration_type
 from muscoord.checkpoint import (CheckpointError, load_checkpoint, remove_stale_temps, replay_capacity,
                                  save_checkpoint, write_atomic)
 from muscoord.config import ConfigError
-from muscoord.evaluation import EPISODES_FILE, eval_seeds, evaluate, scalars, upper_bound, write_episodes
+from muscoord.evaluation import eval_seeds, evaluate, upper_bound
 from muscoord.loggers import close_logger, make_logger
 from muscoord.make import build_env
 from muscoord.metrics import MetricsFile
@@ -159,7 +159,7 @@ def run_sb3(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStac
     if int(cfg.num_envs) != 1:
         raise ConfigError(f"algo=sb3_sac trains one env (SB3's SAC, train_freq=1); got num_envs={cfg.num_envs}: use num_envs=1")
     run_dir = Path(run_dir)
-    results_path, ckpt_path, config_path = run_dir / tr.RESULTS, run_dir / tr.CHECKPOINT, run_dir / tr.CONFIG
+    ckpt_path, config_path = run_dir / tr.CHECKPOINT, run_dir / tr.CONFIG
     algo = cfg.algo
     device = tr.resolve_device(cfg.device)
     tr.seed_everything(int(cfg.seed), bool(cfg.deterministic))
@@ -249,29 +249,9 @@ def run_sb3(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStac
         raise RunStopped(msg, stop.signum)
 
     # --- final evaluation on fresh terrain: the same terrains as a TorchRL run of this seed
-    policy = sb3_policy(model)
-    eval_env.set_seed(final_seed)
-    final = evaluate(policy, eval_env, int(cfg.eval.final_episodes))
-    results = {**tr.identity(cfg), "algo": NAME, "body_mass_kg": round(float(legged.body.model.body_mass.sum()), 4),
-               **scalars(final)}
-    if cfg.eval.final_stochastic:
-        eval_env.set_seed(final_seed)
-        noisy = evaluate(policy, eval_env, int(cfg.eval.final_episodes), deterministic=False)
-        for key in ("success_rate", "normalized_return_mean", "normalized_return_std", "forward_speed_mean"):
-            results[f"stochastic_{key}"] = noisy[key]
-    results["wall_time_s"] = round(time.perf_counter() - start, 2)
-    results["provenance"] = provenance()
-    tr._write_or_stop(lambda: write_episodes(final, run_dir / EPISODES_FILE, noisy if cfg.eval.final_stochastic else None),
-                      f"{EPISODES_FILE} not written (checkpoint.pt holds frame {run.last_ckpt_frames}): ")  # before results.json
-    tr._write_or_stop(lambda: tr.write_json_atomic(results, results_path),
-                      f"results.json not written (checkpoint.pt holds frame {run.last_ckpt_frames}): ")
-    if logger is not None:
-        for key in ("success_rate", "normalized_return_mean", "normalized_return_std"):
-            logger.log_scalar(f"final/{key}", results[key], step=frames)
-    log.info("final (sb3_sac): success %.0f%%, normalized return %.3f ± %.3f over %d episodes",
-             100 * results["success_rate"], results["normalized_return_mean"],
-             results["normalized_return_std"], results["episodes"])
-    return results
+    identity = {**tr.identity(cfg), "algo": NAME, "body_mass_kg": round(float(legged.body.model.body_mass.sum()), 4)}
+    return tr.finish_run(cfg, sb3_policy(model), eval_env, final_seed, identity, run_dir, start=start,
+                         last_ckpt_frames=run.last_ckpt_frames, logger=logger, frames=frames, label=" (sb3_sac)")
 
 
 class _Bookkeeping:

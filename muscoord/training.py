@@ -392,7 +392,6 @@ def _run(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStack, 
     if cfg.algo.get("name") == "sb3_sac":  # stable-baselines3's SAC on the Gymnasium env, same run folder
         from muscoord.sb3_learner import run_sb3
         return run_sb3(cfg, run_dir, stop, cleanup, on_accept)
-    results_path = run_dir / RESULTS
     ckpt_path = run_dir / CHECKPOINT
     config_path = run_dir / CONFIG
 
@@ -564,25 +563,36 @@ def _run(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStack, 
         raise RunStopped(msg, stop.signum)
 
     # --- final evaluation on fresh terrain
+    return finish_run(cfg, sac.policy, eval_env, final_seed,
+                      {**identity(cfg), "body_mass_kg": round(body_mass, 4)}, run_dir,
+                      start=start, last_ckpt_frames=last_ckpt_frames, logger=logger, frames=frames)
+
+
+def finish_run(cfg: DictConfig, policy, eval_env, final_seed: int, results: dict, run_dir: Path, *, start: float,
+               last_ckpt_frames, logger, frames: int, label: str = "") -> dict:
+    """The final evaluation (SPEC §8) of `policy` on the run's fresh terrains (`final_seed`),
+    deterministic and, with eval.final_stochastic, sampled; then episodes.csv, results.json
+    (`results`: the run's identity, completed here), the logger's final scalars, the log line.
+    `start`: the run's perf_counter origin. Shared by the TorchRL and the SB3 loop."""
     eval_env.set_seed(final_seed)
-    final = evaluate(sac.policy, eval_env, int(cfg.eval.final_episodes))
-    results = {**identity(cfg), "body_mass_kg": round(body_mass, 4),
-               **scalars(final)}
+    final = evaluate(policy, eval_env, int(cfg.eval.final_episodes))
+    results = {**results, **scalars(final)}
+    noisy = None
     if cfg.eval.final_stochastic:  # the same terrains, sampled actions: robustness to action noise
         eval_env.set_seed(final_seed)
-        noisy = evaluate(sac.policy, eval_env, int(cfg.eval.final_episodes), deterministic=False)
+        noisy = evaluate(policy, eval_env, int(cfg.eval.final_episodes), deterministic=False)
         for key in ("success_rate", "normalized_return_mean", "normalized_return_std", "forward_speed_mean"):
             results[f"stochastic_{key}"] = noisy[key]
     results["wall_time_s"] = round(time.perf_counter() - start, 2)
     results["provenance"] = provenance()  # package versions, git revision (of the code that finished the run)
-    _write_or_stop(lambda: write_episodes(final, run_dir / EPISODES_FILE, noisy if cfg.eval.final_stochastic else None),
+    _write_or_stop(lambda: write_episodes(final, run_dir / EPISODES_FILE, noisy),
                    f"{EPISODES_FILE} not written (checkpoint.pt holds frame {last_ckpt_frames}): ")  # before results.json
-    _write_or_stop(lambda: write_json_atomic(results, results_path),
+    _write_or_stop(lambda: write_json_atomic(results, run_dir / RESULTS),
                    f"results.json not written (checkpoint.pt holds frame {last_ckpt_frames}): ")
     if logger is not None:
         for key in ("success_rate", "normalized_return_mean", "normalized_return_std"):
             logger.log_scalar(f"final/{key}", results[key], step=frames)
-    log.info("final: success %.0f%%, normalized return %.3f ± %.3f over %d episodes",
+    log.info("final%s: success %.0f%%, normalized return %.3f ± %.3f over %d episodes", label,
              100 * results["success_rate"], results["normalized_return_mean"],
              results["normalized_return_std"], results["episodes"])
     return results
