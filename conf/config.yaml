@@ -35,15 +35,17 @@ checkpoint:
   interval: 5000            # frames between atomic checkpoints
   replay_buffer: true       # keep the replay buffer in the checkpoint (exact resume)
 
-run_name: ${task.name}-${obs.name}-${freq}hz-${controller.tag}-s${seed}
-run_group: ${task.name}-${obs.name}-${freq}hz-${controller.tag}
+# a learner's run_suffix (conf/algo/sb3_sac.yaml: -sb3; none for algo=sac) keeps its folders and
+# names apart from TorchRL SAC's: outputs/runs/monoped/nominal/5hz/mc-sb3/seed0
+run_name: ${task.name}-${obs.name}-${freq}hz-${controller.tag}${oc.select:algo.run_suffix,""}-s${seed}
+run_group: ${task.name}-${obs.name}-${freq}hz-${controller.tag}${oc.select:algo.run_suffix,""}
 
 hydra:
   run:
-    dir: outputs/runs/${task.name}/${obs.name}/${freq}hz/${controller.tag}/seed${seed}
+    dir: outputs/runs/${task.name}/${obs.name}/${freq}hz/${controller.tag}${oc.select:algo.run_suffix,""}/seed${seed}
   sweep:
     dir: outputs/sweeps
-    subdir: ${task.name}/${obs.name}/${freq}hz/${controller.tag}/seed${seed}
+    subdir: ${task.name}/${obs.name}/${freq}hz/${controller.tag}${oc.select:algo.run_suffix,""}/seed${seed}
   job:
     chdir: false
   # Hydra would write .hydra/ before any check; runners.train writes it (config.yaml,

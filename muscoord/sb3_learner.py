@@ -9,7 +9,8 @@ folder:
 
 - config.yaml (the resolved config with `algo.name: sb3_sac`, plus provenance);
 - metrics.csv with the columns of `muscoord.training.metric_columns`, one row per
-  `frames_per_batch` frames; losses are SB3's (loss_qvalue = its critic loss, loss_alpha =
+  `metrics_interval` frames (as a pack's; SB3 always takes one gradient step after each env
+  step, whatever `frames_per_batch`); losses are SB3's (loss_qvalue = its critic loss, loss_alpha =
   its entropy-coefficient loss, alpha = its entropy coefficient), averaged over the row's
   updates; `entropy` stays empty (SB3 does not compute it);
 - checkpoint.pt (and checkpoint.prev.pt), atomic: SB3's own zip of the model (`sb3_model`,
@@ -162,6 +163,8 @@ def run_sb3(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStac
     ckpt_path, config_path = run_dir / tr.CHECKPOINT, run_dir / tr.CONFIG
     algo = cfg.algo
     device = tr.resolve_device(cfg.device)
+    if algo.get("num_threads"):  # as muscoord.agent: else runners.train's cores / parallel jobs
+        torch.set_num_threads(int(algo.num_threads))
     tr.seed_everything(int(cfg.seed), bool(cfg.deterministic))
     gym_env = MuscoordEnv.from_config(cfg)  # seeded by SB3 (seed=cfg.seed) at its first reset
     legged = gym_env.legged
@@ -256,7 +259,7 @@ def run_sb3(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStac
 
 class _Bookkeeping:
     """What the TorchRL loop does between batches, at SB3's step boundaries: episode sums,
-    metrics rows every frames_per_batch frames, evaluations, checkpoints, the NaN stop and signals."""
+    metrics rows every metrics_interval frames, evaluations, checkpoints, the NaN stop and signals."""
 
     def __init__(self, cfg, model, gym_env, eval_env, metrics, logger, stop, bound, terms, frames, start,
                  eval_seed, latest_readable, ckpt_path):
@@ -271,7 +274,7 @@ class _Bookkeeping:
         self.last_ckpt_frames = frames if latest_readable or ckpt_path.exists() else None
         self.stopping = False
         self.total = int(cfg.total_frames)
-        self.per_row = int(cfg.frames_per_batch)
+        self.per_row = int(cfg.get("metrics_interval") or cfg.frames_per_batch)
         self.next_row = (frames // self.per_row + 1) * self.per_row
         self.next_eval = (frames // cfg.eval.interval + 1) * cfg.eval.interval
         self.next_ckpt = (frames // cfg.checkpoint.interval + 1) * cfg.checkpoint.interval

@@ -65,8 +65,20 @@ def test_spec_settings_and_gamma():
 
 def test_run_folder_as_a_torchrl_run(sb3_run):
     cfg, run, results = sb3_run
-    for name in ("config.yaml", "metrics.csv", "checkpoint.pt", "results.json"):
+    for name in ("config.yaml", "metrics.csv", "checkpoint.pt", "results.json", "episodes.csv"):
         assert (run / name).is_file(), name
+    # episodes.csv: the final evaluation per episode, deterministic then stochastic (same terrains)
+    with open(run / "episodes.csv", newline="") as f:
+        reader = csv.DictReader(f)
+        episodes = list(reader)
+    from muscoord.evaluation import EPISODE_COLUMNS, read_episodes
+
+    assert tuple(reader.fieldnames) == EPISODE_COLUMNS
+    assert [(r["policy"], int(r["episode"])) for r in episodes] == [
+        (p, i) for p in ("deterministic", "stochastic") for i in range(3)]
+    final = read_episodes(run / "episodes.csv")["deterministic"]
+    assert float(np.mean(final["return"])) == pytest.approx(results["return_mean"])
+    assert float(np.mean(final["success"])) == pytest.approx(results["success_rate"])
     columns, table = rows(run)
     terms = ["healthy", "forward", "ctrl", "knee"]
     assert columns == training.metric_columns(terms)
