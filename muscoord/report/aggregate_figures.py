@@ -4,7 +4,8 @@ aggregates_<task>.png/.pdf: rows = metrics (normalized return, success rate), co
 median, IQM, mean, optimality gap (lower is better); per controller a bar spanning the
 95% stratified-bootstrap CI, the point estimate marked. profiles_<task>.png/.pdf: per
 metric, the fraction of runs (seed x cell) with score > tau vs tau, shaded 95% CI. The
-numbers are aggregates.py's over `aggregates.common_cells`; colours are curves.py's.
+numbers are aggregates.py's over `aggregates.common_cells`; colours are curves.py's (another
+learner's controller: its controller's colour, bars hatched, profiles dash-dotted).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from muscoord.report import aggregates, grid
-from muscoord.report.curves import COLOURS, colour
+from muscoord.report.curves import COLOURS, colour, hatch, line_style
 from muscoord.report.scores import Scores
 
 
@@ -59,7 +60,7 @@ def plot_intervals(table: list[dict], s: Scores, task: str, out: Path) -> list[P
             ax = axes[i, j]
             for y, c in enumerate(reversed(ctrls)):
                 point, low, high = est[(metric, c, name)]
-                ax.barh(y, high - low, left=low, height=0.6, color=colour(c, others), alpha=0.75)
+                ax.barh(y, high - low, left=low, height=0.6, color=colour(c, others), alpha=0.75, hatch=hatch(c))
                 ax.vlines(point, y - 0.3, y + 0.3, color="k", lw=1.5)
             ax.set_yticks(range(len(ctrls)), [grid.label(c) for c in reversed(ctrls)] if j == 0 else [])
             ax.set_ylim(-0.6, len(ctrls) - 0.4)
@@ -91,7 +92,7 @@ def plot_profiles(s: Scores, task: str, out: Path, reps: int | None = None) -> l
         keep, ctrls, note = _what(s, metric, task)
         for c in ctrls:
             profile, low, high = aggregates.performance_profile(s.scores[metric][c][:, keep], reps=reps)
-            ax.plot(aggregates.TAUS, profile, color=colour(c, others), lw=1.5, label=grid.label(c))
+            ax.plot(aggregates.TAUS, profile, color=colour(c, others), lw=1.5, ls=line_style(c), label=grid.label(c))
             ax.fill_between(aggregates.TAUS, low, high, color=colour(c, others), alpha=0.2, lw=0)
         ax.set_xlabel(f"{aggregates.METRICS[metric]} τ", fontsize=9)
         ax.set_ylabel("fraction of runs with score > τ", fontsize=9)

@@ -5,11 +5,15 @@ statistics.md/.csv, budget.md/.csv, curves_<task>.png/.pdf, scores.npz, marl_eva
 aggregates.csv, aggregates_<task>.png/.pdf, profiles_<task>.png/.pdf, missing.md, and
 mass_sensitivity.md/.png/.pdf where body mass varies (see README_TEXT). Everything but
 runs.csv, missing.md's run list and the mass page uses the main-body runs (body.py).
+Runs of another learner than TorchRL's SAC (algo.name, e.g. sb3_sac) are columns of
+their own everywhere but runs.csv (grid.by_learner: mc@sb3_sac, "MC (SB3)"); runs.csv
+then gets an `algo` column.
 """
 
 from __future__ import annotations
 
 import csv
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,15 +72,19 @@ def collect(dirs: list[str | Path]) -> list[Run]:
 
 
 def write_runs_csv(runs: list[Run], path: Path) -> None:
-    """runs.csv: one row per run: identity, status, last frame, error, results.json fields."""
+    """runs.csv: one row per run: identity, status, last frame, error, results.json fields; an
+    `algo` column after `controller` when a run's learner is not the default (TorchRL's SAC)."""
     terms = sorted({k for r in runs if r.finished for k in r.results if k.startswith("term_")})
-    fields = IDENTITY + ["status", "last_frame", "error", "problem"] + RESULT_KEYS + terms + ["path"]
+    identity = list(IDENTITY)
+    if any(r.algo != grid.DEFAULT_ALGO for r in runs):
+        identity.insert(identity.index("controller") + 1, "algo")
+    fields = identity + ["status", "last_frame", "error", "problem"] + RESULT_KEYS + terms + ["path"]
     with path.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
         writer.writeheader()
         for r in runs:
             row = dict(r.results or {})
-            row.update({k: getattr(r, k) for k in IDENTITY}, status=r.status, last_frame=r.last_frame,
+            row.update({k: getattr(r, k) for k in identity}, status=r.status, last_frame=r.last_frame,
                        error=r.error, problem=r.problem, path=str(r.path))
             writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
 
@@ -154,6 +162,22 @@ README_TEXT = """\
 """
 
 
+def learner_lines(runs: list[Run]) -> list[str]:
+    """README's "Learners" section, when a run was trained by another learner than TorchRL's SAC."""
+    algos = grid.learners(runs)
+    if algos == [grid.DEFAULT_ALGO] or not algos:
+        return []
+    count = Counter(r.algo for r in runs)
+    named = ", ".join(f"`{a}` ({count[a]} runs" + (", bare controller names: MC, FI300, ..." if a == grid.DEFAULT_ALGO
+                      else f", columns `<CONTROLLER> ({grid.algo_label(a)})`, keys `<controller>@{a}`") + ")"
+                      for a in algos)
+    return ["## Learners", "",
+            f"- Runs of {len(algos)} learners (config.yaml's `algo.name`; none: `sac`, TorchRL's SAC): {named}. "
+            "Every table, statistic, budget row, curve, aggregate figure, `scores.npz` key "
+            "(`<metric>/<controller>@<algo>`) and `marl_eval.json` algorithm keeps them apart; "
+            "P(MC > X) compares controllers of one learner; `runs.csv` has an `algo` column.", ""]
+
+
 def readme(runs: list[Run], summary: Summary, dirs, main: list[Run] | None = None,
            unknown: list[CrashedFolder] = ()) -> str:
     main = runs if main is None else main
@@ -162,6 +186,7 @@ def readme(runs: list[Run], summary: Summary, dirs, main: list[Run] | None = Non
     notes = body.note_lines(runs)
     if notes:
         lines += ["## Bodies", ""] + [f"- {n}" for n in notes] + [""]
+    lines += learner_lines(runs)
     open_runs = [r for r in runs if not r.finished]
     gaps = grid.missing_cells(main)
     if open_runs or gaps or unknown or grid.warning_lines(runs):
@@ -190,16 +215,17 @@ def readme(runs: list[Run], summary: Summary, dirs, main: list[Run] | None = Non
 def build_report(dirs: list[str | Path], out: str | Path | None = None) -> Summary:
     """Collect the runs below `dirs` and write the report into `out` (default <dirs[0]>/report)."""
     runs, unknown = collect_all(dirs)
-    main = body.main_runs(runs)
     out = Path(out) if out is not None else Path(dirs[0]) / "report"
     out.mkdir(parents=True, exist_ok=True)
+    write_runs_csv(runs, out / "runs.csv")
+    runs = grid.by_learner(runs)  # from here on a learner other than TorchRL's SAC has columns of its own
+    main = body.main_runs(runs)
     summary = Summary(out=out, runs=len(runs) + len(unknown), finished=sum(r.finished for r in runs),
                       failed=sum(r.status == "failed" for r in runs),
                       unfinished=sum(r.status == "unfinished" for r in runs),
                       missing_cells=len(grid.missing_cells(main)),
                       crashed=sum(r.status == "crashed" for r in runs) + len(unknown),
                       corrupt=sum(r.status == "corrupt" for r in runs))
-    write_runs_csv(runs, out / "runs.csv")
     (out / "tables.md").write_text(tables.markdown(main))
     (out / "tables.tex").write_text(tables.latex(main))
     tables.write_csv(main, out)

@@ -13,6 +13,8 @@ or go back (two processes on one folder) is `corrupt`: never counted as finished
 The body is part of a run's identity: `Run.body` = task.density x task.mass_scale
 (mass_scale absent in older configs: 1.0), so runs that differ only in body mass
 (`<sweep>/monoped/nominal/3hz/mc/density1000/seed0/`) are never taken for one another.
+The learner is part of it too: `Run.algo` = algo.name (absent, as in conf/algo/sac.yaml: "sac",
+TorchRL's SAC; "sb3_sac": stable-baselines3's); the report keeps the learners apart (grid.py).
 
     runs = find_runs("outputs/sweeps")       # list[Run], sorted by identity
     runs, unknown = scan("outputs/sweeps")   # and the crashed folders of unknown identity
@@ -74,6 +76,7 @@ class Run:
     # episodes.csv: {policy: {column: array [episodes]}} (muscoord.evaluation.read_episodes); None without
     episodes: dict | None = None
     episodes_error: str | None = None        # why an episodes.csv present could not be read
+    algo: str = "sac"                        # algo.name: the learner (absent in config.yaml: "sac", TorchRL's)
 
     @property
     def finished(self) -> bool:
@@ -114,7 +117,7 @@ class Run:
 
 
 def _identity(path: Path) -> dict | None:
-    """task, controller, obs, freq, seed, total_frames, density, mass_scale of a run's config.yaml, else None."""
+    """task, controller, obs, freq, seed, total_frames, density, mass_scale, algo of a run's config.yaml, else None."""
     try:
         cfg = OmegaConf.load(path)
 
@@ -128,6 +131,7 @@ def _identity(path: Path) -> dict | None:
 
         density, scale = _float(get("task.density", False)), _float(get("task.mass_scale", False))
         total = get("total_frames", False)
+        algo = get("algo.name", False)
         return {
             "task": str(get("task.name")),
             "controller": str(get("controller.tag")),
@@ -137,6 +141,7 @@ def _identity(path: Path) -> dict | None:
             "total_frames": int(total) if total is not None else None,
             "density": density,
             "mass_scale": 1.0 if scale is None else scale,
+            "algo": "sac" if algo is None else str(algo),
         }
     except Exception:  # not a run's config (wandb, hydra, broken yaml): not a run
         return None
@@ -277,7 +282,7 @@ def scan(folder: str | Path) -> tuple[list[Run], list[CrashedFolder]]:
             dirs[:] = []  # nothing below a run folder is another run
         elif found is not None:
             unknown.append(found)
-    runs.sort(key=lambda r: (r.task, r.obs, -r.freq, r.controller, r.body or 0.0, r.seed, str(r.path)))
+    runs.sort(key=lambda r: (r.task, r.obs, -r.freq, r.controller, r.algo, r.body or 0.0, r.seed, str(r.path)))
     return runs, sorted(unknown, key=lambda c: str(c.path))
 
 

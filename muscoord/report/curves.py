@@ -5,7 +5,8 @@ per controller (fixed colour) = mean over its seeds, shaded = min-max across see
 are evaluated at their own frames: each seed is interpolated linearly onto the union of
 all seeds' eval frames, within its own first..last evaluation only (never extrapolated),
 so past a short (unfinished) seed's last evaluation the mean is over the seeds that
-reached it. Dashed: the upper bound, normalized return 1.0.
+reached it. Dashed: the upper bound, normalized return 1.0. Another learner's controller
+(mc@sb3_sac, grid.by_learner) has its controller's colour, dash-dotted.
 """
 
 from __future__ import annotations
@@ -23,10 +24,21 @@ SPARE = ["tab:brown", "tab:pink", "tab:olive", "tab:gray", "black", "gold"]
 
 
 def colour(controller: str, others: list[str]) -> str:
-    """The fixed colour of a SPEC controller, else the next spare one by `others` order."""
-    if controller in COLOURS:
-        return COLOURS[controller]
+    """The fixed colour of a SPEC controller (of any learner), else the next spare one by `others` order."""
+    tag = grid.split_key(controller)[0]
+    if tag in COLOURS:
+        return COLOURS[tag]
     return SPARE[others.index(controller) % len(SPARE)]
+
+
+def line_style(controller: str) -> str:
+    """Solid for the default learner (TorchRL's SAC), dash-dotted for another (mc@sb3_sac)."""
+    return "-" if grid.split_key(controller)[1] == grid.DEFAULT_ALGO else "-."
+
+
+def hatch(controller: str) -> str | None:
+    """No hatch for the default learner's bars, "//" for another's."""
+    return None if grid.split_key(controller)[1] == grid.DEFAULT_ALGO else "//"
 
 
 def seed_band(runs: list[Run]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
@@ -65,7 +77,7 @@ def plot_task(runs: list[Run], out: Path) -> list[Path]:
                     continue
                 x, mean, low, high = band
                 c = colour(ctrl, others)
-                ax.plot(x, mean, color=c, lw=1.5, label=grid.label(ctrl))
+                ax.plot(x, mean, color=c, lw=1.5, ls=line_style(ctrl), label=grid.label(ctrl))
                 ax.fill_between(x, low, high, color=c, alpha=0.2, lw=0)
             ax.axhline(1.0, color="k", ls="--", lw=1, label="upper bound")
             ax.set_title(f"{freq} Hz · {obs}", fontsize=9)

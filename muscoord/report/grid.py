@@ -5,10 +5,18 @@ Rows are (freq, condition): frequency descending, then conditions in SPEC order
 Columns are controllers: MC MO FI200 FI300 FI600 FI900, then any other seen (FI<k> by k).
 The inferred grid of a task is the product of the controllers, frequencies, conditions
 and seeds seen in it; `missing_cells` lists the points of it with no run folder.
+
+The learner (`Run.algo`, config.yaml's algo.name) is an axis too: `by_learner` gives a run
+of any learner but the default (TorchRL's SAC, algo=sac) the column key
+`<controller>@<algo>` (mc@sb3_sac, label "MC (SB3)"), so every table, statistic, score
+and figure keeps the learners apart; runs of algo=sac keep the bare tag, and a report of
+TorchRL runs alone is what it was before the axis existed. Columns: the six controllers
+of each learner seen (the default's first), then any other.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import re
 from collections import Counter
@@ -18,13 +26,46 @@ from muscoord.report.collect import Run
 CONDITIONS = ("nominal", "delayed", "partial", "delayed_partial", "substituted")
 CONTROLLERS = ("mc", "mo", "fi200", "fi300", "fi600", "fi900")
 TASKS = ("monoped", "biped")
+DEFAULT_ALGO = "sac"                 # TorchRL's SAC (conf/algo/sac.yaml, no algo.name): bare controller tags
+ALGO_LABELS = {"sac": "SAC", "sb3_sac": "SB3"}
+SEP = "@"
+
+
+def learner_key(controller: str, algo: str = DEFAULT_ALGO) -> str:
+    """The column key of a controller trained by a learner: the tag for the default learner, else tag@algo."""
+    return controller if algo == DEFAULT_ALGO else f"{controller}{SEP}{algo}"
+
+
+def split_key(key: str) -> tuple[str, str]:
+    """(controller tag, algo) of a column key (learner_key's inverse)."""
+    tag, _, algo = key.partition(SEP)
+    return tag, (algo or DEFAULT_ALGO)
+
+
+def learners(runs: list[Run]) -> list[str]:
+    """The learners (algo names) of the runs, the default first, then by name."""
+    return sorted({r.algo for r in runs}, key=lambda a: (a != DEFAULT_ALGO, a))
+
+
+def by_learner(runs: list[Run]) -> list[Run]:
+    """The runs with the controller of every run of another learner than the default keyed by it
+    (mc -> mc@sb3_sac); runs of the default learner are returned as they are."""
+    return [r if r.algo == DEFAULT_ALGO else dataclasses.replace(r, controller=learner_key(r.controller, r.algo))
+            for r in runs]
+
+
+def algo_label(algo: str) -> str:
+    return ALGO_LABELS.get(algo, algo.upper())
 
 
 def controller_key(tag: str) -> tuple:
+    """Order of columns: learner (the default first, then by name), then controller (SPEC order, FI<k> by k)."""
+    tag, algo = split_key(tag)
+    learner = (0, "") if algo == DEFAULT_ALGO else (1, algo)
     if tag in CONTROLLERS:
-        return (0, CONTROLLERS.index(tag), "")
+        return learner + (0, CONTROLLERS.index(tag), "")
     match = re.fullmatch(r"fi(\d+(?:\.\d+)?)", tag)
-    return (1, float(match.group(1)), "") if match else (2, 0.0, tag)
+    return learner + ((1, float(match.group(1)), "") if match else (2, 0.0, tag))
 
 
 def condition_key(obs: str) -> tuple:
@@ -36,8 +77,10 @@ def task_key(task: str) -> tuple:
 
 
 def label(controller: str) -> str:
-    """Column label of a controller tag: mc -> MC, fi300 -> FI300."""
-    return controller.upper()
+    """Column label of a controller tag: mc -> MC, fi300 -> FI300; of another learner's key:
+    mc@sb3_sac -> MC (SB3)."""
+    tag, algo = split_key(controller)
+    return tag.upper() if algo == DEFAULT_ALGO else f"{tag.upper()} ({algo_label(algo)})"
 
 
 def row_label(freq: int, obs: str) -> str:
@@ -49,8 +92,11 @@ def tasks(runs: list[Run]) -> list[str]:
 
 
 def columns(runs: list[Run]) -> list[str]:
-    """The six SPEC controllers, then any other seen in `runs`."""
-    return sorted(set(CONTROLLERS) | {r.controller for r in runs}, key=controller_key)
+    """The six SPEC controllers of each learner seen in `runs` (by_learner's keys; none seen: the
+    default learner), then any other controller seen."""
+    algos = {split_key(r.controller)[1] for r in runs} or {DEFAULT_ALGO}
+    spec = {learner_key(c, a) for a in algos for c in CONTROLLERS}
+    return sorted(spec | {r.controller for r in runs}, key=controller_key)
 
 
 def freqs(runs: list[Run]) -> list[int]:

@@ -5,7 +5,9 @@ the number of finished seeds of a cell. Per (task, freq, condition, controller):
 the seeds' scores with a 95% bootstrap CI. Per task and controller, over all conditions
 ("all"): IQM of every run's score, CI from a bootstrap stratified by (freq, condition).
 Per condition: P(MC > X) on normalized return for each other controller X, CI from
-resampling both sets of seeds; "all": the mean P over the conditions both have.
+resampling both sets of seeds; "all": the mean P over the conditions both have. With runs
+of several learners (grid.by_learner's keys, mc@sb3_sac) each learner's MC is compared
+with that learner's other controllers: P(MC (SB3) > FI300 (SB3)).
 """
 
 from __future__ import annotations
@@ -53,24 +55,32 @@ def rows(runs: list[Run]) -> list[dict]:
                 out.append(dict(task=task, freq="all", condition="all", statistic=f"iqm_{metric}",
                                 controller=ctrl, n=len(pooled), value=stats.iqm(pooled),
                                 **_ci(stats.bootstrap_ci(strata))))
-        if REFERENCE not in ctrls:
-            continue
-        for other in (c for c in ctrls if c != REFERENCE):
+        for ref, other in _pairs(ctrls):
             pairs = []
             for freq, obs in grid.rows(mine):
-                x = table.get((freq, obs, REFERENCE), {}).get("normalized_return")
+                x = table.get((freq, obs, ref), {}).get("normalized_return")
                 y = table.get((freq, obs, other), {}).get("normalized_return")
                 if x and y:
                     pairs.append((x, y))
                     out.append(dict(task=task, freq=freq, condition=obs, statistic="poi_normalized_return",
-                                    controller=REFERENCE, versus=other, n=len(x), n_versus=len(y),
+                                    controller=ref, versus=other, n=len(x), n_versus=len(y),
                                     value=stats.probability_of_improvement(x, y), **_ci(stats.poi_ci([(x, y)]))))
             if pairs:
                 out.append(dict(task=task, freq="all", condition="all", statistic="poi_normalized_return",
-                                controller=REFERENCE, versus=other, n=sum(len(x) for x, _ in pairs),
+                                controller=ref, versus=other, n=sum(len(x) for x, _ in pairs),
                                 n_versus=sum(len(y) for _, y in pairs), value=stats.mean_poi(pairs),
                                 **_ci(stats.poi_ci(pairs))))
     return [{k: row.get(k, "") for k in FIELDS} for row in out]
+
+
+def _pairs(ctrls: list[str]) -> list[tuple[str, str]]:
+    """(MC of a learner, another controller of that learner) for every learner whose MC is in `ctrls`."""
+    out = []
+    for ref in ctrls:
+        tag, algo = grid.split_key(ref)
+        if tag == REFERENCE:
+            out += [(ref, c) for c in ctrls if c != ref and grid.split_key(c)[1] == algo]
+    return out
 
 
 def _ci(interval: tuple[float, float]) -> dict:
@@ -126,9 +136,11 @@ def markdown(table: list[dict]) -> str:
             lines += ["No condition has finished runs of MC and of another controller.", ""]
             continue
         others = list(dict.fromkeys(r["versus"] for r in poi))
+        ref = {r["versus"]: r["controller"] for r in poi}
         where = list(dict.fromkeys(_where(r) for r in poi))
         cell = {(_where(r), r["versus"]): r for r in poi}
-        lines += ["| freq condition | " + " | ".join(f"P(MC > {grid.label(o)})" for o in others) + " |",
+        lines += ["| freq condition | " + " | ".join(f"P({grid.label(ref[o])} > {grid.label(o)})" for o in others)
+                  + " |",
                   "|---|" + "---|" * len(others)]
         for w in where:
             shown = [f"{show(cell[(w, o)])} (n {cell[(w, o)]['n']} v {cell[(w, o)]['n_versus']})"
