@@ -204,3 +204,26 @@ def test_report_of_an_sb3_run_beside_a_torchrl_run(tmp_path, capsys):
     for key, folder in (("mc", sac_dir), ("mc@sb3_sac", sb3_dir)):
         results = json.loads((folder / "results.json").read_text())
         assert s.scores["normalized_return"][key][0, 0] == pytest.approx(results["normalized_return_mean"])
+
+
+@pytest.mark.parametrize("saved, now", [("sb3_sac", "sac"), ("sac", "sb3_sac")])
+def test_cli_refuses_a_folder_of_the_other_learner_in_one_line(tmp_path, saved, now):
+    """runners.train on a run folder of the other learner: a one-line error naming algo.name, no trace."""
+    import subprocess
+    import sys
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=[f"algo={saved}", "logger=none"])
+    folder = tmp_path / "run"
+    folder.mkdir()
+    OmegaConf.save(cfg, folder / "config.yaml", resolve=True)  # what a run of `saved` leaves first
+    before = sorted(p.name for p in folder.iterdir())
+    done = subprocess.run([sys.executable, "-m", "runners.train", f"algo={now}", "logger=none", "progress=false",
+                           "algo.num_threads=1", f"hydra.run.dir={folder}"], capture_output=True, text=True,
+                          cwd=CONF_DIR.parent, timeout=300)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode != 0 and len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
+    assert lines[0].startswith("error: ") and "refusing to resume" in lines[0]
+    expected = {"sb3_sac": "'sb3_sac' -> None", "sac": "None -> 'sb3_sac'"}[saved]
+    assert f"algo.name: {expected}" in lines[0]
+    assert sorted(p.name for p in folder.iterdir()) == before  # nothing written
