@@ -8,7 +8,8 @@ of that cell has no finished run, under the key "<metric>/<controller>":
                                   descending, condition in SPEC order)
     cell_task, cell_freq, cell_condition   [n_cells]   the same, one field each
     seeds       [n_seeds] int    the row of each seed (every seed with a finished run)
-    controllers [n_ctrl] str     controller tags (mc, mo, fi300, ...), column order
+    controllers [n_ctrl] str     controller tags (mc, mo, fi300, ...), column order; a run of another
+                                  learner than TorchRL's SAC: tag@algo (mc@sb3_sac, grid.by_learner)
     metrics     [n_metrics] str  the metrics present
 
     s = load("report/scores.npz")
