@@ -1,6 +1,6 @@
 # python -m runners.train [group=option ...] [key=value ...]
 # Groups: task (monoped, biped), controller (mc, mo, fi200..fi900, fi), obs (nominal,
-# delayed, partial, delayed_partial, substituted), algo (sac), logger (wandb, csv, tensorboard, none).
+# delayed, partial, delayed_partial, substituted), algo (sac, sb3_sac), logger (wandb, csv, tensorboard, none).
 defaults:
   - task: monoped
   - controller: mc
@@ -14,12 +14,13 @@ defaults:
 freq: 5                     # control frequency ν_c in Hz: any divisor of 600 (study: 20, 10, 5, 3)
 seed: 0
 seeds: null                 # e.g. [0,1,2,3,4]: train these seeds together in one process (muscoord.pack), each
-                            # its own run in its seed<s> folder; frames_per_batch is then 1 unless given
+                            # its own run in its seed<s> folder (a solo run is a pack of one)
 total_frames: 100000        # control steps of training, the same for every controller
 device: auto                # auto: cuda when present, else cpu
-num_envs: 1                 # training envs stepped together
-frames_per_batch: 50        # collector batch; then utd_ratio x this many gradient steps (a pack: 1 unless given)
-metrics_interval: 50        # frames per metrics.csv row of a pack (a solo run writes one per collector batch)
+num_envs: 1                 # training envs per seed: 1 (more envs: train more seeds together, seeds=[...])
+frames_per_batch: 1         # env steps, then utd_ratio x this many gradient steps. 1: SPEC §7 (an update right
+                            # after each env step); more is a speed option and a deviation (a frozen policy acts)
+metrics_interval: 50        # frames per metrics.csv row
 deterministic: false        # true: deterministic torch kernels (CPU runs are already repeatable)
 resume: auto                # auto: continue a run folder's checkpoint | never: refuse to reuse a folder
 progress: true              # tqdm progress bar

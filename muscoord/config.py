@@ -22,7 +22,16 @@ def _conf_dir() -> Path:
     which does not exist: `group_options` then says so and Hydra reports a missing primary
     config directory. Install muscoord unzipped (`pip install .` always does).
     """
-    conf = files("muscoord.conf")
+    try:
+        conf = files("muscoord.conf")
+    except ModuleNotFoundError:
+        # an editable install made before conf/ became the package muscoord.conf: the
+        # checkout's conf/ is beside this package; `pip install -e .` again makes it explicit
+        checkout_conf = Path(__file__).resolve().parent.parent / "conf"
+        if (checkout_conf / "config.yaml").is_file():
+            return checkout_conf
+        raise SystemExit("muscoord: the package muscoord.conf (the Hydra configs) is not installed; "
+                         "reinstall with `python -m pip install -e .` from the checkout") from None
     return conf.resolve() if isinstance(conf, Path) else Path(str(conf))
 
 

@@ -1,6 +1,12 @@
-"""Train K seeds in one process (issue 12, SPEC §7): the packed loop, read top to bottom.
+"""Train K seeds in one process (issue 12, SPEC §7): the training loop, read top to bottom.
 
     run_pack(cfg, seeds=[0, 1, 2], run_dirs=[".../seed0", ".../seed1", ".../seed2"])
+
+Every algo=sac run trains here: a solo run is a pack of one (`training.run_training`).
+The loop is `_loop` (one screen); its units: `step` (act, step the envs, store), `learn`
+(one gradient step per member), `_after_block` (a member's metrics row, evaluation,
+checkpoint), `save_member` (checkpointing), `finish_member` (the end), `attach_member_log`
+and muscoord.loggers (logging), muscoord.metrics (the metrics file).
 
 Member k is the run of seed s_k in run_dirs[k], with the files a solo run of that seed
 writes there: config.yaml (its own seed, and provenance), metrics.csv, checkpoint.pt
@@ -51,9 +57,9 @@ from tqdm.auto import tqdm
 
 from muscoord.agent import LOSS_KEYS
 from muscoord.checkpoint import (CheckpointError, load_checkpoint, remove_stale_temps, replay_capacity,
-                                 save_checkpoint, write_atomic)
+                                 save_checkpoint, write_atomic, write_error)
 from muscoord.config import ConfigError, check_choice
-from muscoord.evaluation import EPISODES_FILE, eval_seeds, evaluate, scalars, upper_bound, write_episodes
+from muscoord.evaluation import eval_seeds, evaluate, upper_bound
 from muscoord.loggers import close_logger, make_logger
 from muscoord.make import build_env
 from muscoord.metrics import MetricsFile
@@ -62,9 +68,9 @@ from muscoord.packed_sac import PRECISIONS, PackedReplay, PackedSAC, check_seeds
 from muscoord.provenance import provenance
 from muscoord.runlock import LOCK, RunLock, not_writable
 from muscoord.stopping import RunStopped, StopSignals
-from muscoord.training import (CHECKPOINT, CONFIG, METRICS, PROGRESS_SECONDS_LOG, PROGRESS_SECONDS_TTY, RESULTS,
-                               EpisodeTermSums, TrainingError, _check_writable, _finished_run, identity,
-                               metric_columns, resolve_device, validate, write_json_atomic)
+from muscoord.training import (CHECKPOINT, CONFIG, METRICS, PROGRESS_SECONDS_LOG, PROGRESS_SECONDS_TTY,
+                               EpisodeTermSums, TrainingError, _check_writable, _finished_run, finish_run,
+                               identity, metric_columns, resolve_device, validate)
 
 PACK_LOG = "muscoord.pack"
 log = logging.getLogger(PACK_LOG)
@@ -171,8 +177,8 @@ def check_pack(cfg: DictConfig, seeds, run_dirs) -> tuple[list[int], list[Path]]
     if len(set(resolved)) != len(resolved):
         raise ConfigError(f"run folders {[str(d) for d in run_dirs]} repeat a folder: each member needs its own")
     if int(cfg.num_envs) != 1:
-        raise ConfigError(f"num_envs={cfg.num_envs}: a pack runs one env per member; num_envs is for solo runs "
-                          f"(use num_envs=1 with seeds)")
+        raise ConfigError(f"num_envs={cfg.num_envs}: training runs one env per seed (one update right after each "
+                          f"env step, SPEC §7); to step more envs, train more seeds together: seeds=[0,1,2,3,4]")
     if cfg.algo.get("name") == "sb3_sac":
         raise ConfigError("algo=sb3_sac trains one seed per process (stable-baselines3's SAC); packs are for "
                           "algo=sac: drop seeds=[...] and give seed=N")
@@ -218,14 +224,17 @@ def plan(cfg: DictConfig, seeds, run_dirs) -> tuple[list[tuple[int, DictConfig, 
         try:
             results = _finished_run(member_cfg, run_dir)
         except ConfigError as err:
-            refused.append(f"seed {seed}: {err}")
+            refused.append((seed, str(err)))
             continue
         if results is None:
             todo.append((seed, member_cfg, run_dir))
         else:
             done[seed] = results
+    if refused and len(seeds) == 1:  # a solo run: its own reason
+        raise ConfigError(refused[0][1])
     if refused:
-        raise ConfigError(f"pack of seeds {seeds} refused, nothing was written: {' | '.join(refused)}")
+        reasons = " | ".join(f"seed {seed}: {reason}" for seed, reason in refused)
+        raise ConfigError(f"pack of seeds {seeds} refused, nothing was written: {reasons}")
     return todo, done
 
 
@@ -245,7 +254,8 @@ def working_for(member: Member):
 
 
 class _MemberLines(logging.Filter):
-    """Admit member `seed`'s own logger and library lines logged while working for it."""
+    """Admit member `seed`'s own logger, library lines logged while working for it, and
+    process-wide ones (logged while working for no member: e.g. a signal received)."""
 
     def __init__(self, seed: int):
         super().__init__()
@@ -256,7 +266,7 @@ class _MemberLines(logging.Filter):
             return True
         if record.name == PACK_LOG or record.name.startswith(PACK_LOG + "."):
             return False  # the pack's own lines, or another member's
-        return _WORKING_FOR.get() == self.seed
+        return _WORKING_FOR.get() in (self.seed, None)
 
 
 def attach_member_log(member: Member, cleanup: ExitStack) -> None:
@@ -362,6 +372,8 @@ def run_pack(cfg: DictConfig, seeds, run_dirs, on_accept=None) -> list[dict]:
     done.update({m.seed: m.results for m in members})
     seeds = check_seeds(seeds)
     failed = [f"seed {seed}: {done[seed]['error']}" for seed in seeds if "error" in done[seed]]
+    if failed and len(seeds) == 1:
+        raise TrainingError(done[seeds[0]]["error"])  # a solo run (a pack of one)
     if failed:
         raise TrainingError(f"{len(failed)} of {len(seeds)} members stopped: {' | '.join(failed)}")
     return [done[seed] for seed in seeds]
@@ -410,7 +422,14 @@ def _train_members(members: list[Member], device, cleanup: ExitStack, on_accept)
     if on_accept is not None:
         on_accept()
     for m in members:
-        m.log.info("training in a pack of seeds %s (member %d), from frame %d", seeds, m.index, m.frames)
+        if len(members) == 1:
+            m.log.info("training seed %d from frame %d", m.seed, m.frames)
+        else:
+            m.log.info("training in a pack of seeds %s (member %d), from frame %d", seeds, m.index, m.frames)
+    for m in members:
+        if m.frames >= int(m.cfg.total_frames):  # stopped in its final evaluation: only that is left
+            with working_for(m):
+                finish_member(pack, m)
     stop = cleanup.enter_context(StopSignals())
     try:
         _loop(pack, stop)
@@ -424,6 +443,8 @@ def build_pack(cfg: DictConfig, seeds: list[int], device) -> tuple:
     threads = cfg.algo.get("num_threads", None)
     if threads is not None:  # as agent.make_sac: process-wide torch threads (the env steps in C)
         torch.set_num_threads(int(threads))
+    if cfg.deterministic:  # deterministic torch kernels (CPU runs are repeatable without)
+        torch.use_deterministic_algorithms(True)
     env = build_env(cfg, num_envs=len(seeds), seed=list(seeds), device=device)
     env.append_transform(RewardSum(in_keys=["reward"], out_keys=["episode_reward"]))
     env.append_transform(EpisodeTermSums(list(env.base_env.term_names)))
@@ -445,26 +466,35 @@ def build_pack(cfg: DictConfig, seeds: list[int], device) -> tuple:
 
 
 def read_checkpoint(m: Member) -> tuple[dict, str] | None:
-    """(state, file name) of member m's newest readable checkpoint (checkpoint.pt, else
-    checkpoint.prev.pt, said in its log), None for a fresh run. Read-only. A solo run's
-    checkpoint is a ConfigError: the solo loop goes on from it, not a pack."""
+    """(state, file name) of member m's newest checkpoint that holds what resuming needs
+    (checkpoint.pt, else checkpoint.prev.pt, said in its log), None for a fresh run.
+    Read-only. A checkpoint of the old TorchRL Collector loop is a ConfigError naming it."""
     required = RESUME_KEYS + (("replay",) if m.cfg.checkpoint.replay_buffer else ())
     try:
-        loaded = load_checkpoint(m.run_dir / CHECKPOINT, ("frames",), map_location="cpu")
+        loaded = load_checkpoint(m.run_dir / CHECKPOINT, required, map_location="cpu")
     except CheckpointError as err:
+        old = _old_loop_frames(m.run_dir / CHECKPOINT)
+        if old is not None:
+            raise ConfigError(f"{m.run_dir} holds a checkpoint (frame {old}) of the old TorchRL Collector loop, "
+                              f"which this version cannot go on from; move the folder away to train seed {m.seed} "
+                              f"again (its saved policy still loads: runners.evaluate)") from None
         m.log.error("%s", err)
         raise TrainingError(f"seed {m.seed}: {err}") from None
     if loaded is None:
         return None
     state, used = loaded
-    if "sac" in state and "packed_sac" not in state:
-        raise ConfigError(f"{m.run_dir} holds a solo run's checkpoint (frame {state['frames']}); finish it solo "
-                          f"(seed={m.seed}, without seeds) or move the folder away to train seed {m.seed} in a pack")
-    missing = [key for key in required if key not in state]
-    if missing:
-        raise TrainingError(f"seed {m.seed}: {m.run_dir / used.name} lacks {', '.join(map(repr, missing))} "
-                            f"(frame {state['frames']}); delete it to train seed {m.seed} again from frame 0")
     return state, used.name
+
+
+def _old_loop_frames(path: Path) -> int | None:
+    """The frame of `path` when it is a checkpoint of the old solo loop ("sac", no "packed_sac"), else None."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception:  # unreadable: not for this question
+        return None
+    if isinstance(state, dict) and "sac" in state and "packed_sac" not in state:
+        return int(state.get("frames", 0))
+    return None
 
 
 def _open_member(pack: Pack, m: Member, loaded, cleanup: ExitStack) -> None:
@@ -518,7 +548,7 @@ def _loop(pack: Pack, stop: StopSignals) -> None:
                     break
                 for m, losses in zip(pack.members, learn(pack.sac, pack.replay, batch_size, learners)):
                     if losses is not None:
-                        _record_losses(m, losses)
+                        _record_losses(m, losses, alone=len(pack.members) == 1)
             for m in pack.members:
                 if stepped[m.index] and m.state == TRAINING:
                     with working_for(m):
@@ -560,8 +590,9 @@ def step(pack: Pack, td, stepping: list[bool]):
     return td
 
 
-def _record_losses(m: Member, losses: dict) -> None:
-    """Add one update's losses to the member's interval; a non-finite one stops the member."""
+def _record_losses(m: Member, losses: dict, alone: bool) -> None:
+    """Add one update's losses to the member's interval; a non-finite one stops the member
+    (`alone`: it is the pack's only member, a solo run)."""
     bad = [key for key, value in losses.items() if not math.isfinite(value)]
     if not bad:
         m.interval.add_losses(losses)
@@ -570,7 +601,8 @@ def _record_losses(m: Member, losses: dict) -> None:
     m.reason = (f"non-finite {', '.join(bad)} at frame {m.frames}; stopped. Last good checkpoint: {kept} "
                 f"({m.run_dir / CHECKPOINT}), kept unchanged.")
     m.log.error("%s", m.reason)
-    log.error("seed %d stopped: %s The other members go on.", m.seed, m.reason)
+    if not alone:
+        log.error("seed %d stopped: %s The other members go on.", m.seed, m.reason)
     m.state, m.results = FAILED, {"error": m.reason}
 
 
@@ -594,7 +626,7 @@ def _after_block(pack: Pack, m: Member, stop: StopSignals) -> None:
         row.update(eval_return=ev["return_mean"], eval_normalized_return=ev["normalized_return_mean"],
                    eval_return_std=ev["return_std"], eval_success_rate=ev["success_rate"],
                    eval_forward_speed=ev["forward_speed_mean"])
-    _write_or_stop(m, lambda: m.metrics.append(row))
+    _write_or_stop(m, lambda: m.metrics.append(row), path=m.metrics.path)
     if m.logger is not None:
         for key, value in row.items():
             if key != "frames":
@@ -634,27 +666,17 @@ def save_member(pack: Pack, m: Member) -> None:
 
 
 def finish_member(pack: Pack, m: Member) -> None:
-    """The final evaluation on fresh terrain into results.json (the keys of a solo run's)."""
-    cfg, episodes = m.cfg, int(m.cfg.eval.final_episodes)
-    final = _evaluate(pack, m, episodes, final=True)
-    results = {**identity(cfg), "body_mass_kg": round(pack.body_mass, 4), **scalars(final)}
-    if cfg.eval.final_stochastic:  # the same terrains, sampled actions: robustness to action noise
-        noisy = _evaluate(pack, m, episodes, final=True, deterministic=False)
-        for key in ("success_rate", "normalized_return_mean", "normalized_return_std", "forward_speed_mean"):
-            results[f"stochastic_{key}"] = noisy[key]
-    results["wall_time_s"] = round(m.wall, 2)
-    results["provenance"] = provenance()
-    _write_or_stop(m, lambda: write_episodes(final, m.run_dir / EPISODES_FILE, noisy if cfg.eval.final_stochastic else None),
-                   f"{EPISODES_FILE} not written (checkpoint.pt holds frame {m.last_ckpt_frames}): ")  # before results.json
-    _write_or_stop(m, lambda: write_json_atomic(results, m.run_dir / RESULTS),
-                   f"results.json not written (checkpoint.pt holds frame {m.last_ckpt_frames}): ")
-    if m.logger is not None:
-        for key in ("success_rate", "normalized_return_mean", "normalized_return_std"):
-            m.logger.log_scalar(f"final/{key}", results[key], step=m.frames)
-    m.log.info("final: success %.0f%%, normalized return %.3f ± %.3f over %d episodes",
-               100 * results["success_rate"], results["normalized_return_mean"],
-               results["normalized_return_std"], results["episodes"])
-    m.state, m.results = DONE, results
+    """The final evaluation on member m's fresh terrains into episodes.csv and results.json
+    (training.finish_run, as every learner's run ends)."""
+    results = {**identity(m.cfg), "body_mass_kg": round(pack.body_mass, 4)}
+    try:
+        m.results = finish_run(m.cfg, pack.sac.member_policy(m.index), pack.eval_env,
+                               eval_seeds(m.seed, int(m.cfg.eval.seed_offset)).final, results, m.run_dir,
+                               start=m.start, last_ckpt_frames=m.last_ckpt_frames, logger=m.logger,
+                               frames=m.frames, rng_seed=m.seed, log_to=m.log)
+    except TrainingError as err:
+        raise TrainingError(f"seed {m.seed}: {err}") from None
+    m.state = DONE
 
 
 def _stop_all(pack: Pack, stop: StopSignals) -> None:
@@ -669,16 +691,26 @@ def _stop_all(pack: Pack, stop: StopSignals) -> None:
             m.log.warning("stopped by %s at frame %d; checkpoint %s holds frame %d; run the same command "
                           "again to resume from there", stop.name, m.frames, m.run_dir / CHECKPOINT, m.frames)
     seeds = [m.seed for m in pack.members if m.state == TRAINING]
+    if len(pack.members) == 1:  # a solo run
+        m = pack.members[0]
+        raise RunStopped(f"stopped by {stop.name} at frame {m.frames}; checkpoint {m.run_dir / CHECKPOINT} holds "
+                         f"frame {m.frames}; run the same command again to resume from there", stop.signum)
     raise RunStopped(f"pack stopped by {stop.name}: seeds {seeds} checkpointed at frames "
                      f"{[m.frames for m in pack.members if m.state == TRAINING]}; run the same command again "
                      f"to resume", stop.signum)
 
 
-def _write_or_stop(m: Member, write, prefix: str = "") -> None:
+def _write_or_stop(m: Member, write, prefix: str = "", path: Path | None = None) -> None:
     """A file write of member m; a full disk or an unwritable file stops the pack with a
-    one-line TrainingError (also in the member's train.log)."""
+    one-line TrainingError (also in the member's train.log). `path`: the file a plain write
+    (not one of muscoord.checkpoint's) goes to, named in the error of an OSError."""
     try:
-        write()
+        try:
+            write()
+        except OSError as err:
+            if path is None:
+                raise
+            raise write_error(path, err) from None
     except CheckpointError as err:
         m.log.error("%s%s", prefix, err)
         raise TrainingError(f"seed {m.seed}: {prefix}{err}") from None
@@ -689,7 +721,8 @@ def _progress_bar(pack: Pack):
     cfg = pack.cfg
     left = sum(int(m.cfg.total_frames) - m.frames for m in pack.members if m.state == TRAINING)
     interval = PROGRESS_SECONDS_TTY if sys.stderr.isatty() else PROGRESS_SECONDS_LOG
-    name = f"{cfg.run_group}-seeds" + "-".join(str(m.seed) for m in pack.members)
+    name = str(cfg.run_name) if len(pack.members) == 1 else f"{cfg.run_group}-seeds" + "-".join(
+        str(m.seed) for m in pack.members)
     return tqdm(total=left, disable=not cfg.progress, unit="frame", desc=name, dynamic_ncols=True,
                 mininterval=interval)
 

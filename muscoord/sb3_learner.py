@@ -145,7 +145,7 @@ def _model_bytes(model) -> bytes:
 def run_sb3(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStack, on_accept=None) -> dict:
     """Train cfg with SB3's SAC in run_dir (locked by the caller); the results dict.
 
-    The counterpart of `muscoord.training._run` (which calls it for algo=sb3_sac): same
+    The counterpart of `muscoord.pack.run_pack` (training.run_training calls it for algo=sb3_sac): same
     files, same evaluation, same signal and NaN handling.
     """
     from muscoord import training as tr  # its file helpers; imported here: training imports us

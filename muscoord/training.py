@@ -1,19 +1,15 @@
-"""Train one policy (SPEC §7) and evaluate it (SPEC §8): the loop, read top to bottom.
+"""One run: its checks, its folder, its end (SPEC §7-8). The loop itself is muscoord.pack's.
 
     run_training(cfg, run_dir)
 
-1. Build the training env (cfg.num_envs envs) and an evaluation env, SAC, a replay
-   buffer and TorchRL's `Collector`.
-2. If `run_dir` holds a checkpoint of the same config, load it and go on from its
-   frame counter; if it holds `results.json`, the run is complete: return it.
-3. For each collected batch: store it (biped: mirrored too), take
-   `utd_ratio x batch` gradient steps once past the warm-up, append a row to
-   `metrics.csv`, evaluate every `eval.interval` frames, checkpoint atomically every
-   `checkpoint.interval` frames.
-4. Evaluate `eval.final_episodes` episodes on fresh terrain; write `results.json`.
-
-A frame is one control step of one env. A NaN loss stops the run, keeps the last good
-checkpoint and says why in `train.log`.
+- `run_training` validates the config, then hands an algo=sac run to `pack.run_pack` as a
+  pack of one (the one training loop, read top to bottom in `pack._loop`: one gradient
+  step right after each env step) and an algo=sb3_sac run to `sb3_learner.run_sb3`.
+- `validate`, `_finished_run` (the read-only look at a folder: refuse another config, skip
+  a complete run) and `RESUMABLE_KEYS` decide whether a folder may be trained in.
+- `finish_run` is how every run ends: the final evaluation on fresh terrain, episodes.csv,
+  results.json.
+- `load_policy` reads a run folder's policy back (runners.evaluate, runners.analyze).
 """
 
 from __future__ import annotations
@@ -23,7 +19,6 @@ import logging
 import os
 import random
 import shutil
-import sys
 import time
 from contextlib import ExitStack
 from pathlib import Path
@@ -34,20 +29,14 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import InterpolationResolutionError
 from tensordict import TensorDictBase
-from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.envs import RewardSum, Transform
-from tqdm.auto import tqdm
+from torchrl.envs import Transform
 
-from muscoord.agent import make_sac, sac_update
-from muscoord.checkpoint import (CheckpointError, load_checkpoint, load_replay_state, remove_stale_temps,
-                                 replay_capacity, replay_state, save_checkpoint, write_atomic, write_error)
+from muscoord.agent import make_sac
+from muscoord.checkpoint import CheckpointError, load_checkpoint, write_atomic, write_error
 from muscoord.config import ConfigError, check_choice, load_group
-from muscoord.evaluation import EPISODES_FILE, eval_seeds, evaluate, scalars, upper_bound, write_episodes
-from muscoord.loggers import check_logger, close_logger, make_logger
+from muscoord.evaluation import EPISODES_FILE, evaluate, scalars, write_episodes
+from muscoord.loggers import check_logger
 from muscoord.make import build_env
-from muscoord.metrics import MetricsFile
-from muscoord.mirror import mirror_indices, mirror_transition
 from muscoord.provenance import provenance
 from muscoord.runlock import LOCK, RunLock, not_writable
 from muscoord.stopping import RunStopped, StopSignals
@@ -71,7 +60,9 @@ RESUMABLE_KEYS = ("resume", "progress", "device", "logger", "eval.final_episodes
                   "provenance",
                   # how often metrics.csv gets a row, and the pack a run trained in: not what it learns
                   "metrics_interval", "seeds")
-# Keys a checkpoint must hold to go on training from it (load_policy needs "sac" and "frames").
+# algo keys of muscoord.agent (TorchRL's SACLoss, the bench's learner) that a training run refuses when set.
+AGENT_ONLY_KEYS = {"fast_loss": False, "compile": False, "compile_mode": None, "cudagraphs": False, "fused_adam": True}
+# Keys an old (TorchRL Collector loop) checkpoint held; load_policy reads its "sac" and "frames".
 RESUME_KEYS = ("frames", "wall_time_s", "sac", "rng", "train_episodes")
 
 REPLAY_KEYS = (
@@ -162,6 +153,11 @@ def validate(cfg: DictConfig) -> None:
         )
     check_choice("resume", cfg.resume, ("auto", "never"))
     check_choice("algo.precision", str(cfg.algo.get("precision", "fp32")), ("fp32", "bf16"))
+    for key, default in AGENT_ONLY_KEYS.items():  # options of muscoord.agent's TorchRL SACLoss: no run trains with it
+        if cfg.algo.get(key, default) != default:
+            raise ConfigError(f"algo.{key}={cfg.algo.get(key)}: runs train with the packed learner "
+                              f"(muscoord/packed_sac.py), which has no {key}; it configures muscoord.agent for "
+                              f"`python -m runners.bench train` only. Drop algo.{key}")
     resolve_device(str(cfg.device))  # an unknown device, or cuda without one, before any folder
     check_logger(cfg)
 
@@ -279,7 +275,10 @@ def metric_columns(term_names) -> list[str]:
 def run_training(cfg: DictConfig, run_dir: str | Path, on_accept: Callable[[], None] | None = None) -> dict:
     """Train per cfg in run_dir (created if needed); return the results dict.
 
-    In this order, so that a refused or rejected run touches nothing:
+    A run of algo=sac is a pack of one (muscoord.pack.run_pack, the one training loop: one
+    gradient step right after each env step, SPEC §7); algo=sb3_sac is stable-baselines3's
+    loop (muscoord.sb3_learner). Either way, in this order, so that a refused or rejected
+    run touches nothing:
     1. validate the config: a bad one raises ConfigError and leaves no folder (an empty
        one made for it, e.g. by Hydra, is removed);
     2. read the folder, writing nothing: a different config is refused (ConfigError), a
@@ -289,12 +288,16 @@ def run_training(cfg: DictConfig, run_dir: str | Path, on_accept: Callable[[], N
        absent CUDA device) removes the folder again if it held nothing before;
     4. `on_accept()` once the run is built and config.yaml written (runners.train writes
        Hydra's .hydra/ copy there);
-    5. SIGTERM/SIGINT/SIGUSR2 stop the run at the next batch with a checkpoint and raise
+    5. SIGTERM/SIGINT/SIGUSR2 stop the run at the next step with a checkpoint and raise
        RunStopped (muscoord.stopping); a Python handler that was there before is called then.
     """
     run_dir = Path(run_dir)
     try:
         validate(cfg)
+        if cfg.algo.get("name") != "sb3_sac":
+            from muscoord.pack import run_pack  # (imports this module)
+
+            return run_pack(cfg, [int(cfg.seed)], [run_dir], on_accept=on_accept)[0]
     except ConfigError:
         _remove_if_empty(run_dir)
         raise
@@ -310,7 +313,7 @@ def run_training(cfg: DictConfig, run_dir: str | Path, on_accept: Callable[[], N
         with RunLock(run_dir) as lock:
             fresh = {p.name for p in run_dir.iterdir()} <= {LOCK}
             try:
-                return _locked_run(cfg, run_dir, lock, on_accept)
+                return _locked_sb3_run(cfg, run_dir, lock, on_accept)
             except ConfigError:
                 remove = fresh  # a rejected config leaves no folder behind
                 raise
@@ -319,7 +322,9 @@ def run_training(cfg: DictConfig, run_dir: str | Path, on_accept: Callable[[], N
             shutil.rmtree(run_dir, ignore_errors=True)
 
 
-def _locked_run(cfg: DictConfig, run_dir: Path, lock: RunLock, on_accept) -> dict:
+def _locked_sb3_run(cfg: DictConfig, run_dir: Path, lock: RunLock, on_accept) -> dict:
+    from muscoord.sb3_learner import run_sb3
+
     done = _finished_run(cfg, run_dir)  # finished by the lock's last holder meanwhile
     if done is not None:
         return done
@@ -331,7 +336,7 @@ def _locked_run(cfg: DictConfig, run_dir: Path, lock: RunLock, on_accept) -> dic
         lock.log_takeover()
         stop = cleanup.enter_context(StopSignals())
         try:
-            results = _run(cfg, run_dir, stop, cleanup, on_accept)
+            results = run_sb3(cfg, run_dir, stop, cleanup, on_accept)
             if stop.requested:  # came during the final evaluation, which then finished
                 log.info("%s came during the final evaluation: the run finished all the same", stop.name)
             return results
@@ -354,6 +359,11 @@ def _finished_run(cfg: DictConfig, run_dir: Path) -> dict | None:
         raise ConfigError(f"{config_path} cannot be read ({type(err).__name__}: {err}); "
                           f"move the folder aside or pick another hydra.run.dir") from None
     diff = _differences(_comparable(saved), _comparable(cfg))
+    learners = [str(c.get("algo", {}).get("name", None) or "sac") for c in (saved, cfg)]
+    if diff and learners[0] != learners[1]:
+        raise ConfigError(
+            f"{run_dir} holds a run with a different config, another learner (algo={learners[0]}; this config "
+            f"is algo={learners[1]}); refusing to resume it. Differences (saved -> now): {'; '.join(diff)}. Use another hydra.run.dir.")
     if diff:
         raise ConfigError(
             f"{run_dir} holds a run with a different config; refusing to resume it. "
@@ -388,199 +398,29 @@ def _check_writable(run_dir: Path) -> None:
         raise not_writable(run_dir, err) from None
 
 
-def _run(cfg: DictConfig, run_dir: Path, stop: StopSignals, cleanup: ExitStack, on_accept=None) -> dict:
-    if cfg.algo.get("name") == "sb3_sac":  # stable-baselines3's SAC on the Gymnasium env, same run folder
-        from muscoord.sb3_learner import run_sb3
-        return run_sb3(cfg, run_dir, stop, cleanup, on_accept)
-    ckpt_path = run_dir / CHECKPOINT
-    config_path = run_dir / CONFIG
-
-    device = resolve_device(cfg.device)
-    seed_everything(int(cfg.seed), bool(cfg.deterministic))
-    env = build_env(cfg, num_envs=int(cfg.num_envs), seed=int(cfg.seed), device=device)
-    base = env.base_env
-    controller = env.transform[0]
-    terms = list(base.term_names)
-    env.append_transform(RewardSum(in_keys=["reward"], out_keys=["episode_reward"]))
-    env.append_transform(EpisodeTermSums(terms))
-    eval_env = build_env(cfg, num_envs=int(cfg.eval.episodes), seed=int(cfg.seed), device=device)
-    obs_dim = env.observation_spec["observation"].shape[-1]
-    action_dim = env.action_spec.shape[-1]
-    sac = make_sac(cfg.algo, obs_dim=obs_dim, action_dim=action_dim, gamma=float(cfg.algo.gamma), device=device)
-    # sized to what this run can store (all its frames; the biped's mirrored ones too), not algo.buffer_size
-    capacity = replay_capacity(int(cfg.total_frames), int(cfg.frames_per_batch), int(cfg.num_envs),
-                               mirrored=base.is_biped, buffer_size=int(cfg.algo.buffer_size))
-    replay = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(capacity, device=device),
-        batch_size=int(cfg.algo.batch_size),
-    )
-    if not config_path.exists():  # written once every part was built: bad values leave no folder behind
-        saved = {**OmegaConf.to_container(cfg, resolve=True), "provenance": provenance()}
-        yaml = OmegaConf.to_yaml(OmegaConf.create(saved)).encode()
-        _write_or_stop(lambda: write_atomic(config_path, lambda f: f.write(yaml)))
-    if on_accept is not None:
-        on_accept()  # runners.train: Hydra's .hydra/ copy, now that the run is accepted
-    mirror = None
-    if base.is_biped:
-        mirror = mirror_indices(cfg.task, controller.kind, str(cfg.obs.name))
-
-    bound = upper_bound(base.control_hz, float(cfg.task.episode_seconds), float(cfg.task.target_velocity))
-    body_mass = float(base.body.model.body_mass.sum())
-    metrics = MetricsFile(run_dir / METRICS, metric_columns(terms))
-    frames, wall_offset = 0, 0.0
-    remove_stale_temps(run_dir)  # this process holds the folder's lock: other processes' temp files are stale
-    required = RESUME_KEYS + (("replay",) if cfg.checkpoint.replay_buffer else ())
-    try:  # checkpoint.pt, else checkpoint.prev.pt when the latest is unreadable (said in the log)
-        loaded = load_checkpoint(ckpt_path, required, map_location=device)
-    except CheckpointError as err:
-        log.error("%s", err)
-        raise TrainingError(str(err)) from None
-    # whether checkpoint.pt is a good file, to be kept as checkpoint.prev.pt when the next one is written
-    latest_readable = loaded is not None and loaded[1] == ckpt_path
-    if loaded is not None:
-        state, used = loaded
-        sac.load_state_dict(state["sac"])
-        if "replay" in state:
-            load_replay_state(replay, state["replay"])
-        _set_rng_state(state["rng"])
-        base._episode[:] = state["train_episodes"]
-        frames, wall_offset = int(state["frames"]), float(state["wall_time_s"])
-        metrics.truncate_after(frames)
-        log.info("resuming %s from frame %d (%s)", run_dir, frames, used.name)
-    elif metrics.path.exists():
-        metrics.truncate_after(0)
-
-    logger = make_logger(cfg, run_dir)
-    cleanup.callback(close_logger, logger)  # however the run ends: flush and close its files
-    total = int(cfg.total_frames)
-    warmup = int(cfg.algo.warmup_frames)
-    collector = None
-    if frames < total:
-        collector = Collector(
-            env,
-            sac.policy,
-            frames_per_batch=int(cfg.frames_per_batch) * int(cfg.num_envs),
-            total_frames=total - frames,
-            init_random_frames=max(0, warmup - frames),
-            device=device,
-            auto_register_policy_transforms=False,  # the policy reads only "observation"
-        )
-    eval_seed, final_seed = eval_seeds(int(cfg.seed), int(cfg.eval.seed_offset))[:2]  # periodic, final
-    next_eval = (frames // cfg.eval.interval + 1) * cfg.eval.interval
-    next_ckpt = (frames // cfg.checkpoint.interval + 1) * cfg.checkpoint.interval
-    last_ckpt_frames = frames if loaded is not None else None
-    start = time.perf_counter() - wall_offset
-    interval = PROGRESS_SECONDS_TTY if sys.stderr.isatty() else PROGRESS_SECONDS_LOG
-    bar = tqdm(total=total, initial=frames, disable=not cfg.progress, unit="frame",
-               desc=str(cfg.run_name), dynamic_ncols=True, mininterval=interval)
-    latest_eval = float("nan")
-
-    def checkpoint():
-        nonlocal last_ckpt_frames, latest_readable
-        state = {
-            "frames": frames,
-            "wall_time_s": time.perf_counter() - start,
-            "sac": sac.state_dict(),
-            "rng": _rng_state(),
-            "train_episodes": base._episode.copy(),
-            "config": OmegaConf.to_container(cfg, resolve=True),
-        }
-        if cfg.checkpoint.replay_buffer:
-            state["replay"] = replay_state(replay)  # the filled rows and the write cursor
-        _write_or_stop(lambda: save_checkpoint(state, ckpt_path, keep_previous=latest_readable),
-                       f"checkpoint at frame {frames} not written: ")
-        last_ckpt_frames, latest_readable = frames, True
-
-    for batch in collector or []:
-        batch = batch.reshape(-1)
-        n = batch.numel()
-        frames += n
-        stored = batch.select(*REPLAY_KEYS)
-        replay.extend(stored)
-        if mirror is not None:
-            replay.extend(mirror_transition(stored, *mirror))
-
-        losses = {}
-        if frames > warmup:
-            sums = None
-            steps = max(1, int(round(float(cfg.algo.utd_ratio) * n)))
-            for _ in range(steps):
-                out = sac_update(sac, replay.sample().to(device))
-                sums = out if sums is None else {k: sums[k] + v for k, v in out.items()}
-            losses = {k: float(v) / steps for k, v in sums.items()}
-            bad = [k for k, v in losses.items() if not np.isfinite(v)]
-            if bad:
-                msg = (f"non-finite {', '.join(bad)} at frame {frames}; stopped. "
-                       f"Last good checkpoint: {'frame ' + str(last_ckpt_frames) if last_ckpt_frames is not None else 'none'} "
-                       f"({ckpt_path}), kept unchanged.")
-                log.error(msg)
-                bar.close()
-                collector.shutdown()
-                raise TrainingError(msg)
-
-        wall = time.perf_counter() - start
-        row = {"frames": frames, "wall_time_s": round(wall, 3), "fps": round(frames / max(wall, 1e-9), 2), **losses}
-        done = batch["next", "done"].squeeze(-1)
-        if done.any():
-            returns = batch["next", "episode_reward"][done].squeeze(-1)
-            unstable = int(batch["next", "unstable"].squeeze(-1)[done].sum())  # ended by a blow-up
-            row.update(episodes=int(done.sum()), unstable_episodes=unstable, train_return=float(returns.mean()),
-                       train_normalized_return=float(returns.mean()) / bound)
-            if unstable:
-                log.warning("%d training episode(s) ended with an unstable simulation by frame %d "
-                            "(terminated, counted in metrics.csv unstable_episodes)", unstable, frames)
-            for t in terms:
-                row[f"train_{t}"] = float(batch["next", "episode_terms", t][done].mean())
-        if frames >= next_eval:
-            eval_env.set_seed(eval_seed)  # the same evaluation terrains every time
-            ev = evaluate(sac.policy, eval_env, int(cfg.eval.episodes))
-            latest_eval = ev["return_mean"]
-            row.update(eval_return=ev["return_mean"], eval_normalized_return=ev["normalized_return_mean"],
-                       eval_return_std=ev["return_std"], eval_success_rate=ev["success_rate"],
-                       eval_forward_speed=ev["forward_speed_mean"])
-            next_eval += cfg.eval.interval
-        _write_or_stop(lambda: metrics.append(row), path=metrics.path)  # a full disk: one line, not a traceback
-        if logger is not None:
-            for key, value in row.items():
-                if key != "frames" and value != "":
-                    logger.log_scalar(key, value, step=frames)
-        if frames >= next_ckpt or frames >= total:
-            checkpoint()
-            next_ckpt += cfg.checkpoint.interval
-        if stop.requested:  # a signal: checkpoint at this batch boundary, then stop
-            if last_ckpt_frames != frames:
-                checkpoint()
-            break
-        bar.set_postfix(fps=f"{row['fps']:.0f}", eval_return=f"{latest_eval:.1f}", refresh=False)
-        bar.update(n)  # redraws at most every `interval` seconds
-    bar.close()
-    if collector is not None:
-        collector.shutdown()
-    if stop.requested:
-        msg = (f"stopped by {stop.name} at frame {frames}; checkpoint {ckpt_path} holds frame {last_ckpt_frames}; "
-               f"run the same command again to resume from there")
-        log.warning(msg)
-        raise RunStopped(msg, stop.signum)
-
-    # --- final evaluation on fresh terrain
-    return finish_run(cfg, sac.policy, eval_env, final_seed,
-                      {**identity(cfg), "body_mass_kg": round(body_mass, 4)}, run_dir,
-                      start=start, last_ckpt_frames=last_ckpt_frames, logger=logger, frames=frames)
-
-
 def finish_run(cfg: DictConfig, policy, eval_env, final_seed: int, results: dict, run_dir: Path, *, start: float,
-               last_ckpt_frames, logger, frames: int, label: str = "") -> dict:
+               last_ckpt_frames, logger, frames: int, label: str = "", rng_seed: int | None = None,
+               log_to: logging.Logger | None = None) -> dict:
     """The final evaluation (SPEC §8) of `policy` on the run's fresh terrains (`final_seed`),
     deterministic and, with eval.final_stochastic, sampled; then episodes.csv, results.json
     (`results`: the run's identity, completed here), the logger's final scalars, the log line.
-    `start`: the run's perf_counter origin. Shared by the TorchRL and the SB3 loop."""
-    eval_env.set_seed(final_seed)
-    final = evaluate(policy, eval_env, int(cfg.eval.final_episodes))
+    `start`: the run's perf_counter origin; `rng_seed`: the sampled actions draw from torch's
+    generator seeded so (a pack member's own seed), not from the process's; `log_to`: the
+    logger of the final line (a pack member's). Shared by the
+    packed loop (muscoord.pack) and the SB3 loop."""
+
+    def final_evaluation(deterministic: bool) -> dict:
+        eval_env.set_seed(final_seed)
+        with torch.random.fork_rng(enabled=rng_seed is not None):
+            if rng_seed is not None:
+                torch.manual_seed(rng_seed)
+            return evaluate(policy, eval_env, int(cfg.eval.final_episodes), deterministic=deterministic)
+
+    final = final_evaluation(deterministic=True)
     results = {**results, **scalars(final)}
     noisy = None
     if cfg.eval.final_stochastic:  # the same terrains, sampled actions: robustness to action noise
-        eval_env.set_seed(final_seed)
-        noisy = evaluate(policy, eval_env, int(cfg.eval.final_episodes), deterministic=False)
+        noisy = final_evaluation(deterministic=False)
         for key in ("success_rate", "normalized_return_mean", "normalized_return_std", "forward_speed_mean"):
             results[f"stochastic_{key}"] = noisy[key]
     results["wall_time_s"] = round(time.perf_counter() - start, 2)
@@ -592,7 +432,7 @@ def finish_run(cfg: DictConfig, policy, eval_env, final_seed: int, results: dict
     if logger is not None:
         for key in ("success_rate", "normalized_return_mean", "normalized_return_std"):
             logger.log_scalar(f"final/{key}", results[key], step=frames)
-    log.info("final%s: success %.0f%%, normalized return %.3f ± %.3f over %d episodes", label,
+    (log_to or log).info("final%s: success %.0f%%, normalized return %.3f ± %.3f over %d episodes", label,
              100 * results["success_rate"], results["normalized_return_mean"],
              results["normalized_return_std"], results["episodes"])
     return results

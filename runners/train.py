@@ -6,8 +6,8 @@ outputs/sweeps/...). Starting the same command again resumes from the folder's l
 checkpoint (resume=auto), or skips a finished run.
 
 `seeds=[0,1,2,3,4]` trains those seeds together in one process (muscoord.pack): each
-member in its solo folder .../seed<s>, Hydra's record and pack.log in .../seeds0-1-2-3-4;
-frames_per_batch is 1 unless given (one update right after each env step, SPEC §7).
+member in its solo folder .../seed<s>, Hydra's record and pack.log in .../seeds0-1-2-3-4.
+A solo run is a pack of one: either way one update right after each env step (SPEC §7).
 
 Exit codes (every failure is one line on stderr, `error: ...`):
     0    finished, or skipped (the folder already holds the finished run)
@@ -118,8 +118,6 @@ def main(cfg: DictConfig) -> float:
             run_dirs = [run_dir]
             results = [run_training(cfg, run_dir, on_accept=lambda: write_hydra_copy(cfg, run_dir))]
         else:
-            if "frames_per_batch" not in keys:
-                cfg.frames_per_batch = 1  # SPEC §7: one gradient step right after each env step
             run_dirs, results = train_pack(cfg, seeds, run_dir)
     except RunStopped as stop:
         print(f"stopped: {stop}", file=sys.stderr)

@@ -20,10 +20,12 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from muscoord import checkpoint as ck
+from muscoord import pack
 from muscoord import provenance as prov
 from muscoord import training
 from muscoord.agent import make_sac
 from muscoord.config import CONF_DIR, ConfigError
+from muscoord.metrics import MetricsFile
 
 TINY = ["logger=none", "progress=false", "freq=20", "algo.hidden=[32,32]", "algo.batch_size=32",
         "algo.warmup_frames=100", "frames_per_batch=50", "eval.episodes=2", "eval.final_episodes=2",
@@ -71,7 +73,7 @@ def test_run_keeps_latest_and_previous_checkpoint_with_only_the_stored_rows(fini
     _, run = finished
     assert frames_of(run / "checkpoint.pt") == 200 and frames_of(run / "checkpoint.prev.pt") == 100
     replay = torch.load(run / "checkpoint.pt", weights_only=False)["replay"]
-    assert replay["size"] == 200 and replay["rows"]["observation"].shape == (200, 11)
+    assert replay["size"] == 200 and replay["fields"]["observation"].shape == (200, 11)
     # 200 rows of ~126 bytes and three 32x32 networks with their optimizers: tens of kB,
     # where a whole 1e6-row buffer weighed ~126 MB
     assert (run / "checkpoint.pt").stat().st_size < 1_000_000
@@ -117,7 +119,7 @@ def test_biped_run_stores_every_frame_twice_within_its_capacity(tmp_path):
     training.run_training(cfg, tmp_path / "run")
     replay = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)["replay"]
     # 2 batches of 50 frames, each stored as is and mirrored: exactly the capacity, never wrapped
-    assert replay["size"] == 200 and replay["writer"]["_cursor"] == 0 and replay["writer"]["_write_count"] == 200
+    assert replay["capacity"] == 200 and replay["size"] == 200 and replay["cursor"] == 0
 
 
 # ---------------------------------------------------------------------------- exact replay
@@ -177,7 +179,7 @@ def test_unreadable_latest_checkpoint_falls_back_to_the_previous(finished, tmp_p
     shutil.copytree(finished[1], run)
     corrupt(run / "checkpoint.pt", how)
     with caplog.at_level(logging.WARNING, logger="muscoord"):
-        state, used = ck.load_checkpoint(run / "checkpoint.pt", required=training.RESUME_KEYS)
+        state, used = ck.load_checkpoint(run / "checkpoint.pt", required=pack.RESUME_KEYS)
     assert used == run / "checkpoint.prev.pt" and state["frames"] == 100
     assert str(run / "checkpoint.pt") in caplog.text and str(run / "checkpoint.prev.pt") in caplog.text
     assert "frame 100" in caplog.text
@@ -263,7 +265,7 @@ def test_full_disk_at_a_metrics_row_stops_the_run_with_a_clear_word(finished, tm
             f.write("150,1.0,")  # a torn row, as a full disk leaves it
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(training.MetricsFile, "append", full_append)
+    monkeypatch.setattr(MetricsFile, "append", full_append)
     with pytest.raises(training.TrainingError, match="no space left on device writing .*metrics.csv") as err:
         training.run_training(cfg, run)
     assert "\n" not in str(err.value)

@@ -21,6 +21,7 @@ import torch
 from omegaconf import OmegaConf
 
 from muscoord import pack as packing
+from muscoord import training
 from muscoord.config import ConfigError
 from muscoord.mirror import mirror_indices
 from muscoord.packed_sac import PackedSAC
@@ -265,7 +266,7 @@ def test_a_partly_done_pack_trains_only_the_rest(tmp_path, packs):
     assert snapshot(tmp_path / "seed3") == before
     assert results[0] == json.loads((tmp_path / "seed3" / "results.json").read_text())
     assert results[1]["seed"] == 2 and (tmp_path / "seed2" / "results.json").exists()
-    assert "pack of seeds [2] (member 0)" in (tmp_path / "seed2" / "train.log").read_text()
+    assert "training seed 2 from frame 0" in (tmp_path / "seed2" / "train.log").read_text()  # alone
     assert train(tmp_path, [3, 2]) == results  # all complete: nothing trains
     assert snapshot(tmp_path / "seed3") == before
 
@@ -280,14 +281,16 @@ def test_a_member_of_another_config_refuses_the_whole_pack(tmp_path):
     assert snapshot(tmp_path) == before and not (tmp_path / "seed1").exists()
 
 
-def test_a_solo_runs_checkpoint_is_not_taken_over_by_a_pack(tmp_path):
+def test_a_checkpoint_of_the_old_solo_loop_is_refused_by_name(tmp_path):
     solo = tmp_path / "seed2"
     solo.mkdir()
     OmegaConf.save(packing.member_config(cfg_of(*PACK), 2), solo / "config.yaml", resolve=True)
     torch.save({"sac": {}, "frames": 100, "wall_time_s": 1.0}, solo / "checkpoint.pt")
     before = snapshot(solo)
-    with pytest.raises(ConfigError, match="seed2 holds a solo run's checkpoint .frame 100.; finish it solo"):
+    with pytest.raises(ConfigError, match="seed2 holds a checkpoint .frame 100. of the old TorchRL Collector loop"):
         train(tmp_path, [1, 2])
+    with pytest.raises(ConfigError, match="seed2 holds a checkpoint .frame 100. of the old TorchRL Collector loop"):
+        training.run_training(packing.member_config(cfg_of(*PACK), 2), solo)  # a solo run (a pack of one) too
     assert not (tmp_path / "seed1").exists()
     assert {k: v for k, v in snapshot(solo).items() if k not in ("run.lock", "train.log")} == before
 

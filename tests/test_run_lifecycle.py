@@ -204,15 +204,17 @@ def test_a_signal_is_handed_on_to_the_previous_handler(tmp_path, monkeypatch):
         seen.append((signum, torch.load(run / "checkpoint.pt", weights_only=False)["frames"],
                      read_frames(run / "metrics.csv")[-1]))
 
-    real, calls = training.sac_update, {"n": 0}
+    from muscoord.packed_sac import PackedSAC
 
-    def update(sac, batch):
+    real, calls = PackedSAC.update, {"n": 0}
+
+    def update(self, batch):
         calls["n"] += 1
-        if calls["n"] == 15:  # in the batch that ends at frame 200 (10 updates a batch after frame 100)
+        if calls["n"] == 15:  # in the block that ends at frame 200 (10 updates a block after frame 100)
             os.kill(os.getpid(), signal.SIGUSR2)
-        return real(sac, batch)
+        return real(self, batch)
 
-    monkeypatch.setattr(training, "sac_update", update)
+    monkeypatch.setattr(PackedSAC, "update", update)
     old_usr2, old_term = signal.signal(signal.SIGUSR2, previous), signal.getsignal(signal.SIGTERM)
     try:
         with pytest.raises(RunStopped, match="stopped by SIGUSR2 at frame 200") as stopped:
@@ -249,7 +251,9 @@ def test_a_config_rejected_after_the_checks_leaves_no_folder(tmp_path, monkeypat
     def no_env(*args, **kwargs):
         raise ConfigError("no such body")
 
-    monkeypatch.setattr(training, "build_env", no_env)
+    from muscoord import pack
+
+    monkeypatch.setattr(pack, "build_env", no_env)
     with pytest.raises(ConfigError, match="no such body"):
         training.run_training(cfg_of(*TINY), tmp_path / "run")
     assert not (tmp_path / "run").exists()

@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -170,17 +171,19 @@ def test_same_seed_same_first_frames(tmp_path):
 
 
 def test_nan_loss_stops_and_keeps_last_checkpoint(tmp_path, monkeypatch):
-    real = training.sac_update
+    from muscoord.packed_sac import PackedSAC
+
+    real = PackedSAC.update
     calls = {"n": 0}
 
-    def poisoned(sac, batch):
+    def poisoned(self, batch):
         calls["n"] += 1
-        out = real(sac, batch)
-        if calls["n"] > 250:
-            out["loss_qvalue"] = torch.tensor(float("nan"))
+        out = real(self, batch)
+        if calls["n"] > 250:  # the 251st update: the first of the block of frames 351-400
+            out["loss_qvalue"] = torch.full_like(out["loss_qvalue"], float("nan"))
         return out
 
-    monkeypatch.setattr(training, "sac_update", poisoned)
+    monkeypatch.setattr(PackedSAC, "update", poisoned)
     cfg = cfg_of(*TINY, "total_frames=1000", "checkpoint.interval=100", "eval.interval=1000")
     with pytest.raises(training.TrainingError, match="non-finite loss_qvalue at frame 400.*frame 300"):
         training.run_training(cfg, tmp_path / "run")
@@ -281,3 +284,42 @@ def test_progress_bar_into_a_log_redraws_rarely(tmp_path, capsys):
     err = capsys.readouterr().err
     draws = err.count("frame/s")  # each redraw shows the rate ("?frame/s" before there is one)
     assert 1 <= draws <= 3, err  # opened and closed; 600 frames are 12 batches of 50
+
+
+def test_a_solo_run_updates_right_after_each_env_step_by_default(tmp_path, monkeypatch):
+    """SPEC §7: a solo run (a pack of one) takes one gradient step right after each env step
+    once past the warm-up; frames_per_batch=50 (the deviation) takes 50 steps, then 50 updates."""
+    from muscoord import pack
+    from muscoord.packed_sac import PackedSAC
+
+    events = []
+    real_step, real_update = pack.step, PackedSAC.update
+
+    def step(*args, **kwargs):
+        events.append("S")
+        return real_step(*args, **kwargs)
+
+    def update(self, batch):
+        events.append("U")
+        return real_update(self, batch)
+
+    monkeypatch.setattr(pack, "step", step)
+    monkeypatch.setattr(PackedSAC, "update", update)
+    per_step = [o for o in TINY if not o.startswith("frames_per_batch")]
+    training.run_training(cfg_of(*per_step, "total_frames=200", "eval.interval=200"), tmp_path / "a")
+    trace = "".join(events)
+    assert trace == "S" * 100 + "SU" * 100, trace[:300]
+    events.clear()
+    training.run_training(cfg_of(*per_step, "total_frames=200", "eval.interval=200", "frames_per_batch=50"),
+                          tmp_path / "b")
+    assert "".join(events) == "S" * 100 + ("S" * 50 + "U" * 50) * 2
+
+
+@pytest.mark.parametrize("override", ["algo.fast_loss=true", "algo.compile=true", "algo.cudagraphs=true",
+                                      "algo.fused_adam=false", "num_envs=2"])
+def test_options_of_the_old_learner_are_refused_before_any_folder(tmp_path, override):
+    key = override.split("=")[0]
+    with pytest.raises(ConfigError, match=re.escape(override.split("=")[0].split(".")[-1])) as err:
+        training.run_training(cfg_of(*TINY, override), tmp_path / "run")
+    assert "\n" not in str(err.value) and key.split(".")[-1] in str(err.value)
+    assert not (tmp_path / "run").exists()
