@@ -140,6 +140,7 @@ class Member:
     latest_readable: bool = False  # checkpoint.pt is a good file, kept as .prev by the next save
     interval: Interval = field(default_factory=Interval)
     results: dict | None = None
+    names: str = ""  # "seed <s>: " before its errors in a pack of several, "" alone (a solo run)
 
     def crossed(self, every: int) -> bool:
         """Whether a multiple of `every` frames lies in (frames at its last check, frames now]."""
@@ -399,8 +400,10 @@ def lock_members(todo, members: list, cleanup: ExitStack) -> None:
             attach_member_log(member, cleanup)
             with working_for(member):
                 lock.log_takeover()
-    for index, member in enumerate(m for m in members if m.results is None):
+    training = [m for m in members if m.results is None]
+    for index, member in enumerate(training):
         member.index = index
+        member.names = f"seed {member.seed}: " if len(training) > 1 else ""
 
 
 def _train_members(members: list[Member], device, cleanup: ExitStack, on_accept) -> None:
@@ -479,7 +482,7 @@ def read_checkpoint(m: Member) -> tuple[dict, str] | None:
                               f"which this version cannot go on from; move the folder away to train seed {m.seed} "
                               f"again (its saved policy still loads: runners.evaluate)") from None
         m.log.error("%s", err)
-        raise TrainingError(f"seed {m.seed}: {err}") from None
+        raise TrainingError(f"{m.names}{err}") from None
     if loaded is None:
         return None
     state, used = loaded
@@ -675,7 +678,7 @@ def finish_member(pack: Pack, m: Member) -> None:
                                start=m.start, last_ckpt_frames=m.last_ckpt_frames, logger=m.logger,
                                frames=m.frames, rng_seed=m.seed, log_to=m.log)
     except TrainingError as err:
-        raise TrainingError(f"seed {m.seed}: {err}") from None
+        raise TrainingError(f"{m.names}{err}") from None
     m.state = DONE
 
 
@@ -713,7 +716,7 @@ def _write_or_stop(m: Member, write, prefix: str = "", path: Path | None = None)
             raise write_error(path, err) from None
     except CheckpointError as err:
         m.log.error("%s%s", prefix, err)
-        raise TrainingError(f"seed {m.seed}: {prefix}{err}") from None
+        raise TrainingError(f"{m.names}{prefix}{err}") from None
 
 
 def _progress_bar(pack: Pack):
