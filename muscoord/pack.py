@@ -57,7 +57,7 @@ from tqdm.auto import tqdm
 
 from muscoord.agent import LOSS_KEYS
 from muscoord.checkpoint import (CheckpointError, load_checkpoint, remove_stale_temps, replay_capacity,
-                                 save_checkpoint, write_atomic, write_error)
+                                 save_checkpoint, write_atomic)
 from muscoord.config import ConfigError, check_choice
 from muscoord.evaluation import eval_seeds, evaluate, upper_bound
 from muscoord.loggers import close_logger, make_logger
@@ -70,7 +70,7 @@ from muscoord.runlock import LOCK, RunLock, not_writable
 from muscoord.stopping import RunStopped, StopSignals
 from muscoord.training import (CHECKPOINT, CONFIG, METRICS, PROGRESS_SECONDS_LOG, PROGRESS_SECONDS_TTY,
                                EpisodeTermSums, TrainingError, _check_writable, _finished_run, finish_run,
-                               identity, metric_columns, resolve_device, validate)
+                               _write_or_stop as write_or_stop, identity, metric_columns, resolve_device, validate)
 
 PACK_LOG = "muscoord.pack"
 log = logging.getLogger(PACK_LOG)
@@ -140,11 +140,16 @@ class Member:
     latest_readable: bool = False  # checkpoint.pt is a good file, kept as .prev by the next save
     interval: Interval = field(default_factory=Interval)
     results: dict | None = None
-    names: str = ""  # "seed <s>: " before its errors in a pack of several, "" alone (a solo run)
+    alone: bool = False  # the only member trained: a solo run (no seed named in its errors)
 
     def crossed(self, every: int) -> bool:
         """Whether a multiple of `every` frames lies in (frames at its last check, frames now]."""
         return self.frames // every > self.checked // every
+
+    @property
+    def names(self) -> str:
+        """What its errors start with: "seed <s>: " in a pack of several, "" alone."""
+        return "" if self.alone else f"seed {self.seed}: "
 
     @property
     def wall(self) -> float:
@@ -403,7 +408,7 @@ def lock_members(todo, members: list, cleanup: ExitStack) -> None:
     training = [m for m in members if m.results is None]
     for index, member in enumerate(training):
         member.index = index
-        member.names = f"seed {member.seed}: " if len(training) > 1 else ""
+        member.alone = len(training) == 1
 
 
 def _train_members(members: list[Member], device, cleanup: ExitStack, on_accept) -> None:
@@ -551,7 +556,7 @@ def _loop(pack: Pack, stop: StopSignals) -> None:
                     break
                 for m, losses in zip(pack.members, learn(pack.sac, pack.replay, batch_size, learners)):
                     if losses is not None:
-                        _record_losses(m, losses, alone=len(pack.members) == 1)
+                        _record_losses(m, losses)
             for m in pack.members:
                 if stepped[m.index] and m.state == TRAINING:
                     with working_for(m):
@@ -593,9 +598,8 @@ def step(pack: Pack, td, stepping: list[bool]):
     return td
 
 
-def _record_losses(m: Member, losses: dict, alone: bool) -> None:
-    """Add one update's losses to the member's interval; a non-finite one stops the member
-    (`alone`: it is the pack's only member, a solo run)."""
+def _record_losses(m: Member, losses: dict) -> None:
+    """Add one update's losses to the member's interval; a non-finite one stops the member."""
     bad = [key for key, value in losses.items() if not math.isfinite(value)]
     if not bad:
         m.interval.add_losses(losses)
@@ -604,7 +608,7 @@ def _record_losses(m: Member, losses: dict, alone: bool) -> None:
     m.reason = (f"non-finite {', '.join(bad)} at frame {m.frames}; stopped. Last good checkpoint: {kept} "
                 f"({m.run_dir / CHECKPOINT}), kept unchanged.")
     m.log.error("%s", m.reason)
-    if not alone:
+    if not m.alone:
         log.error("seed %d stopped: %s The other members go on.", m.seed, m.reason)
     m.state, m.results = FAILED, {"error": m.reason}
 
@@ -625,7 +629,7 @@ def _after_block(pack: Pack, m: Member, stop: StopSignals) -> None:
                       "(terminated, counted in metrics.csv unstable_episodes)", m.interval.unstable, m.frames)
     m.interval = Interval()
     if evaluated:
-        ev = _evaluate(pack, m, int(cfg.eval.episodes), final=False)
+        ev = _periodic_evaluation(pack, m)
         row.update(eval_return=ev["return_mean"], eval_normalized_return=ev["normalized_return_mean"],
                    eval_return_std=ev["return_std"], eval_success_rate=ev["success_rate"],
                    eval_forward_speed=ev["forward_speed_mean"])
@@ -640,15 +644,13 @@ def _after_block(pack: Pack, m: Member, stop: StopSignals) -> None:
         finish_member(pack, m)
 
 
-def _evaluate(pack: Pack, m: Member, episodes: int, final: bool, deterministic: bool = True) -> dict:
-    """Member m's policy on its own evaluation terrains (`eval_seeds`: the periodic ones, or the
-    final ones), as a solo run of its seed evaluates."""
-    seeds = eval_seeds(m.seed, int(m.cfg.eval.seed_offset))
-    pack.eval_env.set_seed(seeds.final if final else seeds.periodic)
-    policy = pack.sac.member_policy(m.index)
-    with torch.random.fork_rng():  # stochastic actions from the member's seed alone
+def _periodic_evaluation(pack: Pack, m: Member) -> dict:
+    """Member m's deterministic policy on its periodic evaluation terrains (`eval_seeds`),
+    eval.episodes of them; the final evaluation is training.finish_run's."""
+    pack.eval_env.set_seed(eval_seeds(m.seed, int(m.cfg.eval.seed_offset)).periodic)
+    with torch.random.fork_rng():  # whatever it draws, from the member's seed alone
         torch.manual_seed(m.seed)
-        return evaluate(policy, pack.eval_env, episodes, deterministic=deterministic)
+        return evaluate(pack.sac.member_policy(m.index), pack.eval_env, int(m.cfg.eval.episodes))
 
 
 def save_member(pack: Pack, m: Member) -> None:
@@ -704,19 +706,8 @@ def _stop_all(pack: Pack, stop: StopSignals) -> None:
 
 
 def _write_or_stop(m: Member, write, prefix: str = "", path: Path | None = None) -> None:
-    """A file write of member m; a full disk or an unwritable file stops the pack with a
-    one-line TrainingError (also in the member's train.log). `path`: the file a plain write
-    (not one of muscoord.checkpoint's) goes to, named in the error of an OSError."""
-    try:
-        try:
-            write()
-        except OSError as err:
-            if path is None:
-                raise
-            raise write_error(path, err) from None
-    except CheckpointError as err:
-        m.log.error("%s%s", prefix, err)
-        raise TrainingError(f"{m.names}{prefix}{err}") from None
+    """training._write_or_stop for a file of member m: the error in its log, its name first."""
+    write_or_stop(write, prefix, path, log_to=m.log, names=m.names)
 
 
 def _progress_bar(pack: Pack):

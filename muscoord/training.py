@@ -214,10 +214,13 @@ def write_json_atomic(data: dict, path: Path) -> None:
     write_atomic(Path(path), lambda f: f.write(text))
 
 
-def _write_or_stop(write: Callable[[], None], prefix: str = "", path: Path | None = None) -> None:
+def _write_or_stop(write: Callable[[], None], prefix: str = "", path: Path | None = None, *,
+                   log_to: logging.Logger | None = None, names: str = "") -> None:
     """Run a file write; a full disk or an unwritable file stops the run with a one-line
     TrainingError (also in train.log) instead of a traceback. `path`: the file a plain
-    write (not one of muscoord.checkpoint's) goes to, named in the error of an OSError."""
+    write (not one of muscoord.checkpoint's) goes to, named in the error of an OSError;
+    `log_to`: the logger of the error line (a pack member's); `names`: what the raised
+    message starts with (a pack member's "seed <s>: ")."""
     try:
         try:
             write()
@@ -226,8 +229,8 @@ def _write_or_stop(write: Callable[[], None], prefix: str = "", path: Path | Non
                 raise
             raise write_error(path, err) from None
     except CheckpointError as err:
-        log.error("%s%s", prefix, err)
-        raise TrainingError(f"{prefix}{err}") from None
+        (log_to or log).error("%s%s", prefix, err)
+        raise TrainingError(f"{names}{prefix}{err}") from None
 
 
 def _rng_state() -> dict:
@@ -426,9 +429,9 @@ def finish_run(cfg: DictConfig, policy, eval_env, final_seed: int, results: dict
     results["wall_time_s"] = round(time.perf_counter() - start, 2)
     results["provenance"] = provenance()  # package versions, git revision (of the code that finished the run)
     _write_or_stop(lambda: write_episodes(final, run_dir / EPISODES_FILE, noisy),
-                   f"{EPISODES_FILE} not written (checkpoint.pt holds frame {last_ckpt_frames}): ")  # before results.json
+                   f"{EPISODES_FILE} not written (checkpoint.pt holds frame {last_ckpt_frames}): ", log_to=log_to)  # before results.json
     _write_or_stop(lambda: write_json_atomic(results, run_dir / RESULTS),
-                   f"results.json not written (checkpoint.pt holds frame {last_ckpt_frames}): ")
+                   f"results.json not written (checkpoint.pt holds frame {last_ckpt_frames}): ", log_to=log_to)
     if logger is not None:
         for key in ("success_rate", "normalized_return_mean", "normalized_return_std"):
             logger.log_scalar(f"final/{key}", results[key], step=frames)
