@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import csv
 import hashlib
-import json
 import os
 import shutil
 import signal
@@ -143,6 +142,14 @@ def kill9(proc: subprocess.Popen) -> None:
     proc.wait()
 
 
+def killed_after_first_checkpoint(run: Path) -> int:
+    """Start a tiny run in `run`, kill -9 it once its first checkpoint is written; its pid."""
+    proc = start(run)
+    wait_for(lambda: (run / "checkpoint.pt").exists(), proc)
+    kill9(proc)
+    return proc.pid
+
+
 def resume_and_check(name: str, what: str, run: Path, *, expect_log=()) -> Outcome:
     again = run_train(run)
     ok, result = complete(run)
@@ -238,9 +245,7 @@ def probe_two_processes(tmp: Path) -> Outcome:
 def probe_stale_lock(tmp: Path) -> Outcome:
     name, what = "stale_lock", "rerun after a kill -9 left its lock behind"
     run = tmp / name
-    proc = start(run)
-    wait_for(lambda: (run / "checkpoint.pt").exists(), proc)
-    kill9(proc)
+    killed_after_first_checkpoint(run)
     return resume_and_check(name, what, run)
 
 
@@ -340,9 +345,7 @@ def probe_read_only(tmp: Path) -> list[Outcome]:
 def probe_refused_resume(tmp: Path) -> Outcome:
     name, what = "refused_resume", "rerun with a different config (algo.lr) on a run folder"
     run = tmp / name
-    proc = start(run)
-    wait_for(lambda: (run / "checkpoint.pt").exists(), proc)
-    kill9(proc)
+    killed_after_first_checkpoint(run)
     before = snapshot(run)
     again = run_train(run, "algo.lr=0.001")
     ok, line = clean_error(again)
@@ -354,10 +357,8 @@ def probe_refused_resume(tmp: Path) -> Outcome:
 def probe_stale_temp(tmp: Path) -> Outcome:
     name, what = "stale_temp_file", "a dead process's checkpoint temp file in the folder"
     run = tmp / name
-    proc = start(run)
-    wait_for(lambda: (run / "checkpoint.pt").exists(), proc)
-    kill9(proc)
-    stale = run / f"checkpoint.pt.{os.uname().nodename}.{proc.pid}.tmp"
+    pid = killed_after_first_checkpoint(run)
+    stale = run / f"checkpoint.pt.{os.uname().nodename}.{pid}.tmp"
     stale.write_bytes(b"\0" * 1024)
     o = resume_and_check(name, what, run)
     o.result += f"; stale temp removed: {not stale.exists()}"
