@@ -70,8 +70,24 @@ def check_choice(what: str, value, allowed) -> None:
         raise ConfigError(f"unknown {what} {value!r}; allowed: {listed}")
 
 
+SIM_HZ = 600  # the study's simulation rate ν_s (conf/task/*.yaml sim_hz)
+
+
+def divisors(n: int) -> list[int]:
+    return [d for d in range(1, n + 1) if n % d == 0]
+
+
+def frequency_error(control_hz, sim_hz: int = SIM_HZ) -> ConfigError:
+    """The one-line error for a control frequency that is not a divisor of sim_hz."""
+    allowed = ", ".join(str(d) for d in divisors(sim_hz) if d <= 100)
+    return ConfigError(f"freq {control_hz!r} Hz does not divide the {sim_hz} Hz simulation rate; "
+                       f"allowed (Hz): {allowed}, ...")
+
+
 def discount(c_nu, control_hz) -> float:
     """γ = 1 - c_ν / ν_c (SPEC §7): the discount per control period."""
+    if isinstance(control_hz, bool) or not isinstance(control_hz, (int, float)) or control_hz <= 0:
+        raise frequency_error(control_hz)  # freq=0 or a negative one, before a division by it
     gamma = 1.0 - float(c_nu) / float(control_hz)
     if not 0.0 < gamma < 1.0:
         raise ConfigError(f"discount 1 - c_nu/freq = {gamma} from c_nu={c_nu}, freq={control_hz}: must lie in (0, 1)")

@@ -50,8 +50,9 @@ from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from muscoord.bodies import compile_model, terrain_heights
-from muscoord.config import ConfigError
+from muscoord.config import ConfigError, frequency_error
 from muscoord.muscles import damping, incidence_matrix
+from muscoord.rendering import FrameRenderer
 
 SUBSTEP_KEYS = ("joint_angle", "joint_velocity", "joint_torque")
 MONOPED_TERMS = ("healthy", "forward", "ctrl", "knee")
@@ -70,21 +71,13 @@ def _seed_value(value, what: str) -> int:
     return int(value)
 
 
-def divisors(n: int) -> list[int]:
-    return [d for d in range(1, n + 1) if n % d == 0]
-
-
 def check_control_hz(control_hz, sim_hz: int) -> int:
     """Return control_hz as an int, or raise naming the frequencies that divide sim_hz."""
     ok = isinstance(control_hz, (int, np.integer)) or (
         isinstance(control_hz, float) and control_hz.is_integer()
     )
     if not ok or control_hz <= 0 or sim_hz % int(control_hz):
-        allowed = ", ".join(str(d) for d in divisors(sim_hz) if d <= 100)
-        raise ConfigError(
-            f"freq {control_hz!r} Hz does not divide the {sim_hz} Hz simulation rate; "
-            f"allowed (Hz): {allowed}, ..."
-        )
+        raise frequency_error(control_hz, sim_hz)
     return int(control_hz)
 
 
@@ -347,8 +340,6 @@ class LeggedEnv(EnvBase):
         Without an offscreen GL backend it raises `muscoord.rendering.RendererUnavailable`
         (a ConfigError) naming MUJOCO_GL=egl|osmesa and the system package to install.
         """
-        from muscoord.rendering import FrameRenderer
-
         renderer = self._frame_renderer
         if renderer is None or (renderer.height, renderer.width) != (height, width):
             if renderer is not None:

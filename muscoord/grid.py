@@ -6,7 +6,7 @@ exactly as Hydra's BasicSweeper does (the cartesian product, a command-line valu
 replacing a swept one), returning one override list per job. The grids pack their
 seeds (`seeds=[0,1,2,3,4]`: one job, one process, five runs), so `grid_runs` expands
 each job into its runs: a solo job's one run in Hydra's job folder, a pack's members in
-the folders `muscoord.pack.pack_folders` gives them (the solo folders .../seed<s>), so a
+the folders `muscoord.packing.pack_folders` gives them (the solo folders .../seed<s>), so a
 grid's progress is read off the disk per seed.
 """
 
@@ -23,7 +23,7 @@ from hydra.core.override_parser.types import OverrideType
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from muscoord.config import CONF_DIR, group_options, load_group
-from muscoord.pack import command_line_seeds, pack_folders
+from muscoord.packing import command_line_seeds, pack_folders
 
 
 @dataclass(frozen=True)

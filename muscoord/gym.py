@@ -35,6 +35,7 @@ from gymnasium import spaces
 
 from muscoord.config import ConfigError
 from muscoord.make import build_env, make_env
+from muscoord.rendering import FrameRenderer
 
 IDS = {"muscoord/Monoped-v0": "monoped", "muscoord/Biped-v0": "biped"}
 OPTIONS = ("controller", "obs", "freq", "terrain", "render_mode", "width", "height")
@@ -88,8 +89,6 @@ class MuscoordEnv(gymnasium.Env):
         self.render_mode, self.width, self.height = render_mode, width, height
         self.metadata = {**self.metadata, "render_fps": self.legged.control_hz}
         if render_mode is not None:  # fail now, in one line, where no GL backend exists
-            from muscoord.rendering import FrameRenderer
-
             FrameRenderer(self.legged.body.model, height, width).close()
         d_obs = self.torchrl_env.observation_spec["observation"].shape[-1]
         d_act = self.torchrl_env.action_spec.shape[-1]

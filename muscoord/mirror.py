@@ -12,6 +12,11 @@ import torch
 from tensordict import TensorDictBase
 
 
+# The transition keys of a TorchRL rollout that `mirror_transition` maps (a replay row).
+REPLAY_KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"),
+               ("next", "terminated"))
+
+
 def _joint_perm(mirror_joints) -> list[int]:
     return [int(j) for j in mirror_joints]
 

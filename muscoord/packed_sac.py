@@ -1,7 +1,7 @@
 """K independent SAC learners in one process, their layers stacked (SPEC §7, issue 12).
 
-`PackedSAC` holds K = len(seeds) learners with the maths of `agent._FastSACLoss` (TorchRL's
-`SACLoss` v2 on plain tensors: tanh-Normal actor, twin critics, delayed target critics,
+`PackedSAC` holds K = len(seeds) learners with the maths of TorchRL's
+`SACLoss` v2 on plain tensors (`muscoord/bench/torchrl_sac.py` holds both for the bench): tanh-Normal actor, twin critics, delayed target critics,
 automatic entropy tuning with target -d_a, soft target update τ, Adam lr for actor, critics
 and log α). Every layer of every member is one slice of a stacked tensor:
 
@@ -25,7 +25,7 @@ per use, `STREAMS`): initial weights ("init", CPU, so a seed's weights are the s
 device), warm-up actions ("warmup", CPU), policy noise when acting ("act") and in the
 update ("update", on the device).
 
-`PackedReplay` holds the K replay buffers in one storage [K, capacity, ...], each member's
+`muscoord.replay.PackedReplay` holds the K replay buffers in one storage [K, capacity, ...], each member's
 rows sampled with its own generator ("replay").
 
 Precision: "fp32", or "bf16" (the matmuls under `torch.autocast` in bfloat16, on CPU and
@@ -47,29 +47,24 @@ from torchrl.data import Bounded
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
 from torchrl.modules.distributions.utils import safetanh_noeps
 
-from muscoord.agent import LOSS_KEYS, critic_distance
+from muscoord.checks import PRECISIONS
 from muscoord.config import ConfigError, check_choice
+from muscoord.packing import check_seeds
 
-PRECISIONS = ("fp32", "bf16")
+LOSS_KEYS = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")  # PackedSAC.update's outputs
 ACT_MODES = ("random", "stochastic", "deterministic")
 STREAMS = ("init", "warmup", "act", "update", "replay")  # one generator per member and use
 BATCH_KEYS = ("observation", "action", "reward", "next_observation", "terminated")
 ADAM = dict(beta1=0.9, beta2=0.999, eps=1e-8, weight_decay=0.0)  # torch.optim.Adam's defaults
 
 
-def check_seeds(seeds) -> list[int]:
-    """The seeds of a pack as a list of ints, or ConfigError: non-empty, integers >= 0, no repeats."""
-    if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
-        raise ConfigError(f"seeds must be a list of integers, got {seeds!r}")
-    seeds = list(seeds)
-    if not seeds:
-        raise ConfigError("seeds is empty: a pack needs at least one seed")
-    for s in seeds:
-        if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0:
-            raise ConfigError(f"seed {s!r} in seeds={seeds}: each seed must be an integer >= 0")
-    if len(set(seeds)) != len(seeds):
-        raise ConfigError(f"seeds={seeds} repeats a seed: each member of a pack needs its own")
-    return [int(s) for s in seeds]
+def critic_distance(a: torch.Tensor, b: torch.Tensor, loss_function: str) -> torch.Tensor:
+    """Elementwise critic loss between Q and its target, as TorchRL SACLoss's `loss_function`: l2, l1, smooth_l1."""
+    if loss_function == "l2":
+        return (a - b) ** 2
+    if loss_function == "l1":
+        return (a - b).abs()
+    return F.smooth_l1_loss(a, b, reduction="none")
 
 
 def stream_seed(seed: int, stream: str) -> int:
@@ -366,7 +361,7 @@ class PackedSAC:
             gens[k].set_state(state["generators"][s])
 
     def member_policy(self, k: int) -> ProbabilisticActor:
-        """A TorchRL policy of member k's actor (a copy of its weights now), of agent.py's
+        """A TorchRL policy of member k's actor (a copy of its weights now), of the TorchRL SACLoss learner's
         structure: reads "observation" [n, obs_dim], writes "action" (deterministic under
         ExplorationType.DETERMINISTIC), usable by `muscoord.evaluation.evaluate`."""
         policy, mlp = make_policy(self.obs_dim, self.action_dim, self.hidden, self.device)
@@ -379,7 +374,7 @@ class PackedSAC:
 
 
 def make_policy(obs_dim: int, action_dim: int, hidden, device="cpu"):
-    """(policy, its MLP): the actor of `agent.make_sac`, MLP -> NormalParamExtractor ->
+    """(policy, its MLP): the actor of TorchRL's SAC (`bench/torchrl_sac.make_sac`; the old loop's checkpoints), MLP -> NormalParamExtractor ->
     TanhNormal on [-1, 1]^action_dim."""
     mlp = MLP(in_features=obs_dim, out_features=2 * action_dim, num_cells=[int(h) for h in hidden],
               activation_class=nn.ReLU, device=device)
@@ -390,95 +385,3 @@ def make_policy(obs_dim: int, action_dim: int, hidden, device="cpu"):
         in_keys=["loc", "scale"], spec=spec, distribution_class=TanhNormal,
         distribution_kwargs={"low": spec.space.low, "high": spec.space.high}, return_log_prob=False)
     return policy, mlp
-
-
-class PackedReplay:
-    """K replay buffers in one storage: field f is a tensor [K, capacity, *shape].
-
-    Each member writes at its own cursor (a ring: the oldest rows are overwritten once
-    full) and samples uniformly over its own filled rows with its own generator
-    ("replay" stream of its seed, CPU), so its samples do not depend on the pack.
-    """
-
-    def __init__(self, capacity: int, *, seeds, fields: dict, device="cpu", dtypes: dict | None = None):
-        self.seeds = check_seeds(seeds)
-        if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity < 1:
-            raise ConfigError(f"replay capacity must be an integer >= 1, got {capacity!r}")
-        if not fields:
-            raise ConfigError("PackedReplay needs at least one field")
-        dtypes = dict(dtypes or {})
-        unknown = set(dtypes) - set(fields)
-        if unknown:
-            raise ConfigError(f"dtypes for unknown fields {sorted(unknown)}; fields: {', '.join(fields)}")
-        self.K, self.capacity, self.device = len(self.seeds), int(capacity), torch.device(device)
-        self.shapes = {name: tuple(int(d) for d in shape) for name, shape in fields.items()}
-        self.storage = {name: torch.zeros(self.K, self.capacity, *shape, device=self.device,
-                                          dtype=dtypes.get(name, torch.float32))
-                        for name, shape in self.shapes.items()}
-        self.cursor = [0] * self.K  # the next row each member writes
-        self.size = [0] * self.K  # each member's filled rows
-        self.generators = [member_generator(s, "replay") for s in self.seeds]
-
-    def extend(self, data: dict) -> None:
-        """Append n rows to every member: data[field] of shape [K, n, *shape]."""
-        if set(data.keys()) < set(self.shapes):
-            missing = sorted(set(self.shapes) - set(data.keys()))
-            raise KeyError(f"PackedReplay.extend: no {missing}; fields: {', '.join(self.shapes)}")
-        n = None
-        for name, shape in self.shapes.items():
-            x = data[name]
-            if x.dim() < 2 or x.shape[0] != self.K or tuple(x.shape[2:]) != shape or (n is not None and x.shape[1] != n):
-                raise ValueError(f"PackedReplay.extend: {name} of shape {tuple(x.shape)}, "
-                                 f"expected [K={self.K}, n{', ' if shape else ''}{', '.join(map(str, shape))}]")
-            n = x.shape[1]
-        if n == 0:
-            return
-        keep = min(n, self.capacity)  # more rows than fit: the last `capacity` of them
-        if len(set(self.cursor)) == 1 and self.cursor[0] + keep <= self.capacity:
-            c = self.cursor[0]
-            for name, store in self.storage.items():
-                store[:, c:c + keep] = data[name][:, n - keep:]
-        else:
-            start = torch.tensor(self.cursor).unsqueeze(1) + (n - keep)
-            rows = (start + torch.arange(keep)) % self.capacity  # [K, keep]
-            flat = (rows + torch.arange(self.K).unsqueeze(1) * self.capacity).reshape(-1).to(self.device)
-            for name, store in self.storage.items():
-                x = data[name][:, n - keep:].reshape(self.K * keep, *self.shapes[name])
-                store.view(self.K * self.capacity, *self.shapes[name]).index_copy_(0, flat, x.to(store.dtype))
-        self.cursor = [(c + n) % self.capacity for c in self.cursor]
-        self.size = [min(s + n, self.capacity) for s in self.size]
-
-    def sample(self, batch_size: int) -> dict[str, torch.Tensor]:
-        """batch_size rows per member, uniform with replacement over its filled rows: {field: [K, B, *shape]}."""
-        for k, s in enumerate(self.size):
-            if s == 0:
-                raise ValueError(f"PackedReplay.sample: member {k} (seed {self.seeds[k]}) has no rows yet")
-        idx = torch.stack([torch.randint(s, (batch_size,), generator=g) for s, g in zip(self.size, self.generators)])
-        flat = (idx + torch.arange(self.K).unsqueeze(1) * self.capacity).reshape(-1).to(self.device)
-        return {name: store.view(self.K * self.capacity, *self.shapes[name]).index_select(0, flat)
-                .view(self.K, batch_size, *self.shapes[name]) for name, store in self.storage.items()}
-
-    def member_state(self, k: int) -> dict:
-        """Member k's filled rows (CPU copies), cursor, size and generator state."""
-        s = self.size[k]
-        return {"seed": self.seeds[k], "capacity": self.capacity, "cursor": self.cursor[k], "size": s,
-                "fields": {name: store[k, :s].clone().cpu() for name, store in self.storage.items()},
-                "generator": self.generators[k].get_state()}
-
-    def load_member_state(self, k: int, state: dict) -> None:
-        """Restore a `member_state` into slot k exactly (same samples afterwards)."""
-        if state["seed"] != self.seeds[k]:
-            raise ValueError(f"PackedReplay.load_member_state: state of seed {state['seed']} into member {k}, "
-                             f"which is seed {self.seeds[k]}")
-        if state["capacity"] != self.capacity:
-            raise ValueError(f"PackedReplay.load_member_state: state of capacity {state['capacity']}, "
-                             f"this buffer holds {self.capacity}")
-        s = int(state["size"])
-        for name, store in self.storage.items():
-            store[k, :s] = state["fields"][name].to(self.device)
-        self.cursor[k], self.size[k] = int(state["cursor"]), s
-        self.generators[k].set_state(state["generator"])
-
-    def __len__(self) -> int:
-        """The fewest filled rows of any member."""
-        return min(self.size)

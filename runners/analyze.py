@@ -24,7 +24,7 @@ def main(argv=None) -> list[str]:
     try:
         args = parse_key_values(sys.argv[1:] if argv is None else argv,
                                 ("run", "episodes", "seed", "out", "video"), __doc__)
-        from muscoord.sb3_learner import load_policy  # either learner's run (algo=sac or sb3_sac)
+        from muscoord.policies import load_policy  # either learner's run (algo=sac or sb3_sac)
 
         runs = [Path(r) for r in args["run"].split(",")]
         loaded = [(run, *load_policy(run)) for run in runs]

@@ -21,8 +21,9 @@ from pathlib import Path
 from muscoord.config import ConfigError
 from muscoord.evaluation import eval_seeds, evaluate, scalars
 from muscoord.make import TERRAINS, build_env
-from muscoord.sb3_learner import load_policy  # a run of either learner (algo=sac or sb3_sac)
-from muscoord.training import identity, random_policy, write_json_atomic
+from muscoord.checks import identity
+from muscoord.policies import load_policy, random_policy  # a run of either learner (algo=sac or sb3_sac)
+from muscoord.rundir import write_json_atomic
 from runners._args import parse_key_values
 
 USAGE = __doc__

@@ -5,9 +5,11 @@ outputs/runs/<task>/<obs>/<freq>hz/<controller>/seed<seed> (multirun:
 outputs/sweeps/...). Starting the same command again resumes from the folder's last
 checkpoint (resume=auto), or skips a finished run.
 
-`seeds=[0,1,2,3,4]` trains those seeds together in one process (muscoord.pack): each
-member in its solo folder .../seed<s>, Hydra's record and pack.log in .../seeds0-1-2-3-4.
-A solo run is a pack of one: either way one update right after each env step (SPEC §7).
+`seeds=[0,1,2,3,4]` trains those seeds together in one process (muscoord.learners.packed):
+each member in its solo folder .../seed<s>, Hydra's record and pack.log in
+.../seeds0-1-2-3-4 (with another hydra.run.dir, inside it: <run dir>/seed<s>,
+<run dir>/seeds0-1-2-3-4; muscoord.packing.pack_folders). A solo run is a pack of one:
+either way one update right after each env step (SPEC §7). Everything else is muscoord.train.
 
 Exit codes (every failure is one line on stderr, `error: ...`):
     0    finished, or skipped (the folder already holds the finished run)
@@ -34,11 +36,13 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from muscoord import train
+from muscoord.checks import LEGACY_LEARNER_KEYS
 from muscoord.config import CONF_DIR, ConfigError
-from muscoord.pack import command_line_seeds, pack_folders, run_pack
+from muscoord.packing import command_line_seeds, pack_folders
+from muscoord.rundir import TrainingError
 from muscoord.runlock import FolderInUse
 from muscoord.stopping import RunStopped
-from muscoord.training import TrainingError, run_training
 
 EXIT_FAILED, EXIT_REFUSED, EXIT_IN_USE = 1, 2, 3
 
@@ -72,8 +76,8 @@ def override_keys(hydra_cfg) -> set[str]:
 
 
 def train_pack(cfg: DictConfig, seeds: list[int], run_dir: Path) -> tuple[list[Path], list[dict]]:
-    """(member folders, results) of the pack of `seeds`: members in the solo folders beside
-    Hydra's run dir, which holds nothing of a pack (removed when empty); once the pack is
+    """(member folders, results) of the pack of `seeds`: members in the folders of
+    `pack_folders` (Hydra's run dir, when it is a solo folder, removed when empty); once the pack is
     accepted, Hydra's record and pack.log (every member's lines) in .../seeds<s_0>-<s_1>-..."""
     pack_dir, member_dirs = pack_folders(run_dir, seeds)
     handlers = []
@@ -87,7 +91,7 @@ def train_pack(cfg: DictConfig, seeds: list[int], run_dir: Path) -> tuple[list[P
         handlers.append(handler)
 
     try:
-        return member_dirs, run_pack(cfg, seeds, member_dirs, on_accept=accept)
+        return member_dirs, train.run(cfg, member_dirs, seeds, on_accept=accept)
     finally:
         for handler in handlers:
             logging.getLogger("muscoord").removeHandler(handler)
@@ -100,6 +104,18 @@ def remove_if_empty(folder: Path) -> None:
         folder.rmdir()  # only an empty folder: the one Hydra made before any check
     except OSError:
         pass
+
+
+def refuse_legacy_keys(argv) -> None:
+    """The TorchRL SACLoss learner's options (no longer keys of conf/algo/sac.yaml) refused in
+    one line before Hydra composes, instead of Hydra's 'Key ... is not in struct'."""
+    for arg in argv:
+        key, _, value = arg.lstrip("+~").partition("=")
+        if key.startswith("algo.") and key[5:] in LEGACY_LEARNER_KEYS:
+            print(f"error: {key}={value}: runs train with the packed learner (muscoord/packed_sac.py), which has no "
+                  f"{key[5:]}; it configures the TorchRL SACLoss reference of `python -m runners.bench train` only. "
+                  f"Drop {key}", file=sys.stderr)
+            sys.exit(EXIT_REFUSED)
 
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
@@ -116,7 +132,7 @@ def main(cfg: DictConfig) -> float:
             raise
         if seeds is None:
             run_dirs = [run_dir]
-            results = [run_training(cfg, run_dir, on_accept=lambda: write_hydra_copy(cfg, run_dir))]
+            results = [train.run_one(cfg, run_dir, on_accept=lambda: write_hydra_copy(cfg, run_dir))]
         else:
             run_dirs, results = train_pack(cfg, seeds, run_dir)
     except RunStopped as stop:
@@ -141,4 +157,5 @@ def main(cfg: DictConfig) -> float:
 
 
 if __name__ == "__main__":
+    refuse_legacy_keys(sys.argv[1:])
     main()

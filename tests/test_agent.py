@@ -4,7 +4,7 @@ import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 
-from muscoord.agent import make_sac, sac_update
+from muscoord.bench.torchrl_sac import make_sac, sac_update
 from muscoord.config import CONF_DIR
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
-from muscoord import training
+from muscoord import train
 from muscoord.config import CONF_DIR
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -22,7 +22,7 @@ def trained_run(tmp_path_factory):
             "logger=none", "progress=false", "freq=20", "total_frames=200", "algo.warmup_frames=100",
             "algo.hidden=[32,32]", "algo.batch_size=32", "eval.interval=200", "eval.episodes=1",
             "eval.final_episodes=1", "eval.final_stochastic=false", "obs=substituted"])
-    training.run_training(cfg, run)
+    train.run_one(cfg, run)
     return run
 
 

@@ -20,10 +20,12 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from muscoord import checkpoint as ck
-from muscoord import pack
+from muscoord import policies, train
 from muscoord import provenance as prov
-from muscoord import training
-from muscoord.agent import make_sac
+from muscoord.learners import packed
+from muscoord.learners import sb3 as sb3_glue
+from muscoord.rundir import TrainingError
+from muscoord.bench.torchrl_sac import make_sac
 from muscoord.config import CONF_DIR, ConfigError
 from muscoord.metrics import MetricsFile
 
@@ -44,7 +46,7 @@ def finished(tmp_path_factory):
     """A real tiny monoped run, finished: (config, folder). Tests copy the folder."""
     cfg = cfg_of(*RUN)
     run = tmp_path_factory.mktemp("finished") / "run"
-    training.run_training(cfg, run)
+    train.run_one(cfg, run)
     return cfg, run
 
 
@@ -91,7 +93,7 @@ def monoped_state(rows: int, hidden=(256, 256)) -> dict:
         ("next", "done"): torch.zeros(rows, 1, dtype=torch.bool),
         ("next", "terminated"): torch.zeros(rows, 1, dtype=torch.bool),
     }, batch_size=[rows]))
-    return {"frames": rows, "wall_time_s": 1.0, "sac": sac.state_dict(), "rng": training._rng_state(),
+    return {"frames": rows, "wall_time_s": 1.0, "sac": sac.state_dict(), "rng": sb3_glue.rng_state(),
             "train_episodes": [0], "config": OmegaConf.to_container(cfg, resolve=True),
             "replay": ck.replay_state(replay)}
 
@@ -116,7 +118,7 @@ def test_replay_capacity_is_what_the_run_can_store(total, per_batch, num_envs, m
 def test_biped_run_stores_every_frame_twice_within_its_capacity(tmp_path):
     cfg = cfg_of(*TINY, "task=biped", "total_frames=100", "algo.warmup_frames=50", "eval.interval=100",
                  "eval.episodes=1", "eval.final_episodes=1")
-    training.run_training(cfg, tmp_path / "run")
+    train.run_one(cfg, tmp_path / "run")
     replay = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)["replay"]
     # 2 batches of 50 frames, each stored as is and mirrored: exactly the capacity, never wrapped
     assert replay["capacity"] == 200 and replay["size"] == 200 and replay["cursor"] == 0
@@ -179,12 +181,12 @@ def test_unreadable_latest_checkpoint_falls_back_to_the_previous(finished, tmp_p
     shutil.copytree(finished[1], run)
     corrupt(run / "checkpoint.pt", how)
     with caplog.at_level(logging.WARNING, logger="muscoord"):
-        state, used = ck.load_checkpoint(run / "checkpoint.pt", required=pack.RESUME_KEYS)
+        state, used = ck.load_checkpoint(run / "checkpoint.pt", required=packed.RESUME_KEYS)
     assert used == run / "checkpoint.prev.pt" and state["frames"] == 100
     assert str(run / "checkpoint.pt") in caplog.text and str(run / "checkpoint.prev.pt") in caplog.text
     assert "frame 100" in caplog.text
     with caplog.at_level(logging.WARNING, logger="muscoord"):  # load_policy (runners.evaluate, analyze) too
-        assert training.load_policy(run)[2] == 100
+        assert policies.load_policy(run)[2] == 100
 
 
 def test_resume_from_a_truncated_latest_goes_on_from_the_previous(finished, tmp_path):
@@ -193,7 +195,7 @@ def test_resume_from_a_truncated_latest_goes_on_from_the_previous(finished, tmp_
     corrupt(run / "checkpoint.pt", "truncated")
     stale = run / "checkpoint.pt.some-other-host.4242.tmp"
     stale.write_bytes(b"half a checkpoint")
-    results = training.run_training(cfg, run)
+    results = train.run_one(cfg, run)
     log = (run / "train.log").read_text()
     assert "checkpoint.pt is unreadable" in log and "checkpoint.prev.pt (frame 100)" in log
     assert "from frame 100" in log
@@ -208,15 +210,15 @@ def test_both_checkpoints_unreadable_is_one_clear_error(finished, tmp_path):
     run = copy_unfinished(finished, tmp_path)
     corrupt(run / "checkpoint.pt", "garbage")
     corrupt(run / "checkpoint.prev.pt", "wrong_dict")
-    with pytest.raises(training.TrainingError) as err:
-        training.run_training(cfg, run)
+    with pytest.raises(TrainingError) as err:
+        train.run_one(cfg, run)
     message = str(err.value)
     assert "\n" not in message
     for words in ("checkpoint.pt", "checkpoint.prev.pt", "lacks 'wall_time_s'", "frame 999", "delete"):
         assert words in message, message
     assert "no readable checkpoint" in (run / "train.log").read_text()
     with pytest.raises(ConfigError, match="no readable checkpoint"):
-        training.load_policy(run)
+        policies.load_policy(run)
 
 
 # ---------------------------------------------------------------------------- disk full
@@ -248,8 +250,8 @@ def test_full_disk_during_a_run_stops_it_with_a_clear_word(finished, tmp_path, m
     run = copy_unfinished(finished, tmp_path)
     (run / "checkpoint.pt").unlink()  # resume from frame 100; the checkpoint at frame 200 cannot be written
     monkeypatch.setattr(torch, "save", full_disk_save("oserror"))
-    with pytest.raises(training.TrainingError, match="frame 200 not written: no space left on device") as err:
-        training.run_training(cfg, run)
+    with pytest.raises(TrainingError, match="frame 200 not written: no space left on device") as err:
+        train.run_one(cfg, run)
     assert str(run / "checkpoint.pt") in str(err.value)
     assert frames_of(run / "checkpoint.prev.pt") == 100 and not list(run.glob("*.tmp"))
     assert "no space left on device" in (run / "train.log").read_text()
@@ -266,11 +268,11 @@ def test_full_disk_at_a_metrics_row_stops_the_run_with_a_clear_word(finished, tm
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(MetricsFile, "append", full_append)
-    with pytest.raises(training.TrainingError, match="no space left on device writing .*metrics.csv") as err:
-        training.run_training(cfg, run)
+    with pytest.raises(TrainingError, match="no space left on device writing .*metrics.csv") as err:
+        train.run_one(cfg, run)
     assert "\n" not in str(err.value)
     monkeypatch.undo()
-    assert training.run_training(cfg, run)["total_frames"] == 200  # space again: the torn row goes, it finishes
+    assert train.run_one(cfg, run)["total_frames"] == 200  # space again: the torn row goes, it finishes
     assert metric_frames(run) == [50, 100, 150, 200]
 
 
@@ -288,11 +290,11 @@ def test_full_disk_at_results_json_keeps_the_run_resumable(finished, tmp_path, m
         return real_open(file, mode, *args, **kwargs)
 
     monkeypatch.setattr(ck, "open", full_open, raising=False)
-    with pytest.raises(training.TrainingError, match="results.json not written.*no space left on device"):
-        training.run_training(cfg, run)
+    with pytest.raises(TrainingError, match="results.json not written.*no space left on device"):
+        train.run_one(cfg, run)
     assert not (run / "results.json").exists() and not list(run.glob("*.tmp"))
     monkeypatch.undo()
-    assert training.run_training(cfg, run)["total_frames"] == 200  # space again: it finishes
+    assert train.run_one(cfg, run)["total_frames"] == 200  # space again: it finishes
 
 
 def test_real_full_filesystem(tmp_path):
@@ -382,8 +384,8 @@ def test_resume_ignores_a_different_provenance(finished, tmp_path):
     saved.provenance.versions.torch = "1.0.0"
     saved.provenance.git = {"revision": "0" * 40, "dirty": True}
     OmegaConf.save(saved, run / "config.yaml")
-    assert training.run_training(cfg, run)["total_frames"] == 200  # the complete run is still recognised
-    assert training.load_policy(run)[2] == 200
+    assert train.run_one(cfg, run)["total_frames"] == 200  # the complete run is still recognised
+    assert policies.load_policy(run)[2] == 200
 
 
 def test_cuda_rng_state_is_kept_and_restored(monkeypatch):
@@ -393,7 +395,7 @@ def test_cuda_rng_state_is_kept_and_restored(monkeypatch):
     monkeypatch.setattr(torch.cuda, "device_count", lambda: 2)
     monkeypatch.setattr(torch.cuda, "get_rng_state_all", lambda: [s.clone() for s in states])
     monkeypatch.setattr(torch.cuda, "set_rng_state", lambda s, device: restored.__setitem__(device, s))
-    state = training._rng_state()
+    state = sb3_glue.rng_state()
     assert [s.tolist() for s in state["cuda"]] == [[1, 2, 3], [4, 5]]
-    training._set_rng_state(state)
+    sb3_glue.set_rng_state(state)
     assert {d: s.tolist() for d, s in restored.items()} == {0: [1, 2, 3], 1: [4, 5]}

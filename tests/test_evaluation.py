@@ -11,7 +11,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from muscoord import ConfigError
-from muscoord.agent import make_sac
+from muscoord.bench.torchrl_sac import make_sac
 from muscoord.config import CONF_DIR
 from muscoord.evaluation import eval_seeds, evaluate, upper_bound
 from muscoord.make import build_env, env_config
@@ -39,11 +39,11 @@ def test_upper_bound_is_one_plus_the_target_velocity_per_step():
 
 
 def test_training_normalizes_by_the_task_target_velocity(tmp_path):
-    from muscoord import training
+    from muscoord import train
 
     cfg = cfg_of(*TINY, "task.target_velocity=2.0", "eval.final_stochastic=false", "total_frames=150",
                  "eval.episodes=1", "eval.final_episodes=1")
-    results = training.run_training(cfg, tmp_path / "run")
+    results = train.run_one(cfg, tmp_path / "run")
     assert results["upper_bound"] == pytest.approx(3.0 * 20 * 20)
     with (tmp_path / "run" / "metrics.csv").open() as f:
         rows = [r for r in csv.DictReader(f) if r["train_return"]]

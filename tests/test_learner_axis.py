@@ -15,7 +15,7 @@ from muscoord.report.scores import load
 
 
 def write_run(root, ctrl, seed, algo=None, level=0.5, freq=3, obs="nominal", n=20):
-    """A finished run folder as muscoord.training / muscoord.sb3_learner write it; algo None: a config
+    """A finished run folder as muscoord.learners.packed / muscoord.learners.sb3 write it; algo None: a config
     without algo.name, as conf/algo/sac.yaml leaves it."""
     suffix = "" if algo in (None, "sac") else "-sb3"
     folder = root / "monoped" / obs / f"{freq}hz" / f"{ctrl}{suffix}" / f"seed{seed}"
@@ -170,7 +170,7 @@ def test_report_of_an_sb3_run_beside_a_torchrl_run(tmp_path, capsys):
     import torch
     from omegaconf import open_dict
 
-    from muscoord import training
+    from muscoord import train
     from runners.report import main
 
     threads = torch.get_num_threads()
@@ -181,7 +181,7 @@ def test_report_of_an_sb3_run_beside_a_torchrl_run(tmp_path, capsys):
             folder = tmp_path / str(cfg.hydra.sweep.subdir)  # where a sweep puts it
             with open_dict(cfg):
                 del cfg["hydra"]
-            training.run_training(cfg, folder)
+            train.run_one(cfg, folder)
             folders.append(folder)
     finally:
         torch.set_num_threads(threads)

@@ -20,14 +20,14 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from muscoord import pack as packing
-from muscoord import training
+from muscoord import packing, policies, train
+from muscoord.learners import packed
 from muscoord.config import ConfigError
 from muscoord.mirror import mirror_indices
 from muscoord.packed_sac import PackedSAC
 from muscoord.runlock import FolderInUse, RunLock
 from muscoord.stopping import RunStopped
-from muscoord.training import TrainingError
+from muscoord.rundir import TrainingError
 from test_training import cfg_of, read_frames, run_cli
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -51,7 +51,7 @@ def one_thread():
 
 def train(folder: Path, seeds, *overrides):
     """run_pack of `seeds` with member folders folder/seed<s>."""
-    return packing.run_pack(cfg_of(*PACK, *overrides), seeds, [folder / f"seed{s}" for s in seeds])
+    return train.run(cfg_of(*PACK, *overrides), [folder / f"seed{s}" for s in seeds], seeds)
 
 
 def rows(run_dir: Path) -> list[dict]:
@@ -127,7 +127,7 @@ def test_a_members_checkpoint_gives_back_its_policy(packs):
 
     run = packs["first"][0] / "seed1"
     cfg = OmegaConf.load(run / "config.yaml")
-    policy = packing.member_policy(cfg.algo, torch.load(run / "checkpoint.pt", weights_only=False))
+    policy = packed.member_policy(cfg.algo, torch.load(run / "checkpoint.pt", weights_only=False))
     env = build_env(cfg, num_envs=int(cfg.eval.episodes), seed=eval_seeds(1, int(cfg.eval.seed_offset)).final)
     again = evaluate(policy, env, int(cfg.eval.final_episodes))
     results = json.loads((run / "results.json").read_text())
@@ -135,7 +135,7 @@ def test_a_members_checkpoint_gives_back_its_policy(packs):
 
 
 def test_runners_evaluate_reads_a_member_as_it_reads_a_solo_run(packs, tmp_path):
-    """`python -m runners.evaluate run=<member folder>` (through training.load_policy) on the
+    """`python -m runners.evaluate run=<member folder>` (through policies.load_policy) on the
     member's final terrains gives its results.json again; no change in how it is called."""
     from muscoord.evaluation import eval_seeds
 
@@ -290,7 +290,7 @@ def test_a_checkpoint_of_the_old_solo_loop_is_refused_by_name(tmp_path):
     with pytest.raises(ConfigError, match="seed2 holds a checkpoint .frame 100. of the old TorchRL Collector loop"):
         train(tmp_path, [1, 2])
     with pytest.raises(ConfigError, match="seed2 holds a checkpoint .frame 100. of the old TorchRL Collector loop"):
-        training.run_training(packing.member_config(cfg_of(*PACK), 2), solo)  # a solo run (a pack of one) too
+        train.run_one(packing.member_config(cfg_of(*PACK), 2), solo)  # a solo run (a pack of one) too
     assert not (tmp_path / "seed1").exists()
     assert {k: v for k, v in snapshot(solo).items() if k not in ("run.lock", "train.log")} == before
 
@@ -307,7 +307,7 @@ def test_a_member_folder_in_use_refuses_the_pack(tmp_path):
                                          ([1, 2.5], ["2.5"])])
 def test_bad_seeds_are_refused_before_any_folder(tmp_path, seeds, words):
     with pytest.raises(ConfigError) as err:
-        packing.run_pack(cfg_of(*PACK), seeds, [tmp_path / f"m{i}" for i in range(len(seeds))])
+        train.run(cfg_of(*PACK), [tmp_path / f"m{i}" for i in range(len(seeds))], seeds)
     for word in words:
         assert word in str(err.value)
     assert list(tmp_path.iterdir()) == []
@@ -329,16 +329,16 @@ def test_command_line_seeds_and_folders():
 
 def test_bad_pack_arguments_are_refused(tmp_path):
     with pytest.raises(ConfigError, match="2 seeds .* 1 run folders"):
-        packing.run_pack(cfg_of(*PACK), [1, 2], [tmp_path / "a"])
+        train.run(cfg_of(*PACK), [tmp_path / "a"], [1, 2])
     with pytest.raises(ConfigError, match="repeat a folder"):
-        packing.run_pack(cfg_of(*PACK), [1, 2], [tmp_path / "a", tmp_path / "a"])
+        train.run(cfg_of(*PACK), [tmp_path / "a", tmp_path / "a"], [1, 2])
     with pytest.raises(ConfigError, match="num_envs=2"):
-        packing.run_pack(cfg_of(*PACK, "num_envs=2"), [1], [tmp_path / "a"])
+        train.run(cfg_of(*PACK, "num_envs=2"), [tmp_path / "a"], [1])
     with pytest.raises(ConfigError, match="algo=sb3_sac trains one seed per process"):
         sb3 = [o for o in PACK if not o.startswith("algo.num_threads")]
-        packing.run_pack(cfg_of(*sb3, "algo=sb3_sac"), [1], [tmp_path / "a"])
+        train.run(cfg_of(*sb3, "algo=sb3_sac"), [tmp_path / "a"], [1])
     with pytest.raises(ConfigError, match="eval.episodes"):
-        packing.run_pack(cfg_of(*PACK, "eval.episodes=0"), [1], [tmp_path / "a"])
+        train.run(cfg_of(*PACK, "eval.episodes=0"), [tmp_path / "a"], [1])
     assert list(tmp_path.iterdir()) == []
 
 
@@ -403,12 +403,12 @@ KILLABLE = textwrap.dedent("""
     from pathlib import Path
     from hydra import compose, initialize_config_dir
     from muscoord.config import CONF_DIR
-    from muscoord.pack import run_pack
+    from muscoord.train import run
     torch.set_num_threads(1)
     folder, overrides = Path(sys.argv[1]), sys.argv[2:]
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("config", overrides=overrides)
-    run_pack(cfg, [0, 1], [folder / "seed0", folder / "seed1"])
+    run(cfg, [folder / "seed0", folder / "seed1"], [0, 1])
 """)
 
 
@@ -424,7 +424,7 @@ def test_kill_9_and_resume_of_a_pack(tmp_path):
     assert (tmp_path / "seed1" / "checkpoint.pt").exists(), "no checkpoint before the kill"
     assert not (tmp_path / "seed0" / "results.json").exists(), "killed too late to test resume"
     before = {s: read_frames(tmp_path / f"seed{s}" / "metrics.csv") for s in (0, 1)}
-    packing.run_pack(cfg_of(*overrides), [0, 1], [tmp_path / "seed0", tmp_path / "seed1"])
+    train.run(cfg_of(*overrides), [tmp_path / "seed0", tmp_path / "seed1"], [0, 1])
     for seed in (0, 1):
         run = tmp_path / f"seed{seed}"
         frames = read_frames(run / "metrics.csv")

@@ -11,9 +11,11 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from muscoord.agent import make_sac, sac_update
+from muscoord.bench.torchrl_sac import make_sac, sac_update
 from muscoord.config import CONF_DIR, ConfigError
-from muscoord.packed_sac import PackedReplay, PackedSAC, check_seeds
+from muscoord.packed_sac import PackedSAC
+from muscoord.packing import check_seeds
+from muscoord.replay import PackedReplay
 
 OBS, ACT = 11, 8
 FIELDS = {"observation": (OBS,), "action": (ACT,), "reward": (1,), "next_observation": (OBS,), "terminated": (1,)}

@@ -18,7 +18,9 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from muscoord import loggers, training
+from contextlib import ExitStack
+
+from muscoord import checks, loggers, rundir, train
 from muscoord.config import ConfigError
 from muscoord.metrics import MetricsFile
 from muscoord.runlock import FolderInUse, RunLock
@@ -94,7 +96,7 @@ def test_each_logger_runs_to_the_end(tmp_path, name):
 def test_missing_tensorboard_is_named(monkeypatch):
     monkeypatch.setattr(loggers.importlib.util, "find_spec", lambda name: None)
     with pytest.raises(ConfigError, match="pip install tensorboard"):
-        training.validate(cfg_of(*TINY, "logger=tensorboard"))
+        checks.validate(cfg_of(*TINY, "logger=tensorboard"))
 
 
 def test_joblib_multirun_with_csv_finishes_and_its_rerun_does_nothing(tmp_path):
@@ -152,7 +154,7 @@ def test_a_lock_left_by_a_dead_process_is_taken_over(tmp_path):
         dead = proc.pid
         proc.kill()  # kill -9: the kernel drops the flock, the file keeps host and pid
         proc.wait()
-    result = training.run_training(cfg_of(*QUICK, "total_frames=150"), run)
+    result = train.run_one(cfg_of(*QUICK, "total_frames=150"), run)
     assert result["total_frames"] == 150
     log = (run / "train.log").read_text()
     assert f"took over the lock left by a process that is gone (host {socket.gethostname()}, pid {dead}," in log
@@ -218,7 +220,7 @@ def test_a_signal_is_handed_on_to_the_previous_handler(tmp_path, monkeypatch):
     old_usr2, old_term = signal.signal(signal.SIGUSR2, previous), signal.getsignal(signal.SIGTERM)
     try:
         with pytest.raises(RunStopped, match="stopped by SIGUSR2 at frame 200") as stopped:
-            training.run_training(cfg_of(*QUICK, "total_frames=250", "checkpoint.interval=10000"), run)
+            train.run_one(cfg_of(*QUICK, "total_frames=250", "checkpoint.interval=10000"), run)
         assert stopped.value.exit_code == 140
         assert seen == [(signal.SIGUSR2, 200, 200)]
         assert signal.getsignal(signal.SIGUSR2) is previous and signal.getsignal(signal.SIGTERM) is old_term
@@ -231,7 +233,7 @@ def test_a_signal_is_handed_on_to_the_previous_handler(tmp_path, monkeypatch):
                                         ("true", "True (bool)")])
 def test_a_bad_seed_is_a_config_error_before_any_folder(tmp_path, seed, shown):
     with pytest.raises(ConfigError, match=re.escape(f"seed must be a whole number from 0 to 2**31 - 1, got {shown}")):
-        training.run_training(cfg_of(*TINY, f"seed={seed}"), tmp_path / "run")
+        train.run_one(cfg_of(*TINY, f"seed={seed}"), tmp_path / "run")
     assert not (tmp_path / "run").exists()
 
 
@@ -255,13 +257,13 @@ def test_a_config_rejected_after_the_checks_leaves_no_folder(tmp_path, monkeypat
 
     monkeypatch.setattr(pack, "build_env", no_env)
     with pytest.raises(ConfigError, match="no such body"):
-        training.run_training(cfg_of(*TINY), tmp_path / "run")
+        train.run_one(cfg_of(*TINY), tmp_path / "run")
     assert not (tmp_path / "run").exists()
     # a folder that held a run keeps it
     fake_run_folder(tmp_path / "old", *TINY, finished=False)
     before = snapshot(tmp_path / "old")
     with pytest.raises(ConfigError, match="no such body"):
-        training.run_training(cfg_of(*TINY), tmp_path / "old")
+        train.run_one(cfg_of(*TINY), tmp_path / "old")
     assert set(snapshot(tmp_path / "old")) >= set(before)
 
 
@@ -271,7 +273,7 @@ def test_an_unreadable_file_of_the_folder_is_named(tmp_path, name, text):
     fake_run_folder(run, *TINY, finished=True)
     (run / name).write_text(text)
     with pytest.raises(ConfigError, match=f"{re.escape(str(run / name))} cannot be read"):
-        training.run_training(cfg_of(*TINY), run)
+        train.run_one(cfg_of(*TINY), run)
 
 
 @contextmanager
@@ -310,9 +312,11 @@ def test_file_log_is_skipped_with_a_warning_when_it_cannot_be_written(tmp_path, 
     def refuse(path, *args, **kwargs):
         raise PermissionError(13, "Permission denied", path)
 
-    monkeypatch.setattr(training.logging, "FileHandler", refuse)
-    with caplog.at_level(logging.WARNING, logger="muscoord"):
-        assert training._attach_file_log(tmp_path) is None
+    monkeypatch.setattr(rundir.logging, "FileHandler", refuse)
+    folder = rundir.RunFolder(seed=0, cfg=cfg_of(*TINY), run_dir=tmp_path, log=logging.getLogger("muscoord.pack.seed0"),
+                              fresh=True)
+    with caplog.at_level(logging.WARNING, logger="muscoord"), ExitStack() as cleanup:
+        assert rundir.attach_log(folder, cleanup) is None
     assert "cannot write" in caplog.text and "train.log" in caplog.text
 
 

@@ -16,12 +16,12 @@ from omegaconf import OmegaConf
 pytest.importorskip("gymnasium")
 sb3 = pytest.importorskip("stable_baselines3")  # the sb3 extra; CI installs it with [dev]
 
-from muscoord import training  # noqa: E402
+from muscoord import bookkeeping, policies, rundir, train  # noqa: E402
 from muscoord.checkpoint import load_checkpoint  # noqa: E402
 from muscoord.config import CONF_DIR, ConfigError  # noqa: E402
 from muscoord.evaluation import eval_seeds, evaluate  # noqa: E402
 from muscoord.make import build_env  # noqa: E402
-from muscoord import sb3_learner  # noqa: E402
+from muscoord.learners import sb3 as sb3_glue  # noqa: E402
 
 TINY = ["logger=none", "progress=false", "freq=20", "total_frames=300", "algo.hidden=[32,32]", "algo.batch_size=32",
         "algo.warmup_frames=100", "frames_per_batch=50", "eval.interval=100", "eval.episodes=2",
@@ -46,11 +46,11 @@ def sb3_run(tmp_path_factory):
     run = tmp_path_factory.mktemp("sb3") / "run"
     torch.set_num_threads(1)
     cfg = cfg_of("algo=sb3_sac", *TINY)
-    return cfg, run, training.run_training(cfg, run)
+    return cfg, run, train.run_one(cfg, run)
 
 
 def rows(run):
-    with open(run / training.METRICS) as f:
+    with open(run / rundir.METRICS) as f:
         reader = csv.DictReader(f)
         return reader.fieldnames, list(reader)
 
@@ -81,7 +81,7 @@ def test_run_folder_as_a_torchrl_run(sb3_run):
     assert float(np.mean(final["success"])) == pytest.approx(results["success_rate"])
     columns, table = rows(run)
     terms = ["healthy", "forward", "ctrl", "knee"]
-    assert columns == training.metric_columns(terms)
+    assert columns == bookkeeping.metric_columns(terms)
     assert [int(r["frames"]) for r in table] == [50, 100, 150, 200, 250, 300]
     assert [r["eval_return"] != "" for r in table] == [False, True, False, True, False, True]
     warm, learnt = table[1], table[2]  # frames 100 (warm-up only) and 150 (50 updates)
@@ -99,13 +99,13 @@ def test_run_folder_as_a_torchrl_run(sb3_run):
 def test_results_are_our_evaluation_of_the_checkpoint(sb3_run):
     """results.json is muscoord.evaluation.evaluate of the saved model on the final terrains."""
     cfg, run, results = sb3_run
-    state, _ = load_checkpoint(run / "checkpoint.pt", sb3_learner.RESUME_KEYS)
+    state, _ = load_checkpoint(run / "checkpoint.pt", sb3_glue.RESUME_KEYS)
     assert state["algo"] == "sb3_sac" and state["frames"] == 300
     model = sb3.SAC.load(io.BytesIO(state["sb3_model"]), device="cpu")
     assert model.num_timesteps == 300 and model.gamma == pytest.approx(0.975)
     env = build_env(cfg, num_envs=int(cfg.eval.episodes), seed=int(cfg.seed))
     env.set_seed(eval_seeds(int(cfg.seed), int(cfg.eval.seed_offset)).final)
-    again = evaluate(sb3_learner.sb3_policy(model), env, int(cfg.eval.final_episodes))
+    again = evaluate(sb3_glue.sb3_policy(model), env, int(cfg.eval.final_episodes))
     for key in ("return_mean", "normalized_return_mean", "success_rate", "forward_speed_mean", "episode_length_mean"):
         assert again[key] == results[key], key
 
@@ -116,9 +116,9 @@ def test_resume_from_an_earlier_checkpoint(sb3_run, tmp_path):
     shutil.copytree(run, copy)
     (copy / "results.json").unlink()
     (copy / "checkpoint.prev.pt").replace(copy / "checkpoint.pt")  # frame 200: as if killed after it
-    episodes_at_200 = int(load_checkpoint(copy / "checkpoint.pt", sb3_learner.RESUME_KEYS)[0]["train_episodes"][0])
-    again = training.run_training(cfg, copy)
-    state, _ = load_checkpoint(copy / "checkpoint.pt", sb3_learner.RESUME_KEYS)
+    episodes_at_200 = int(load_checkpoint(copy / "checkpoint.pt", sb3_glue.RESUME_KEYS)[0]["train_episodes"][0])
+    again = train.run_one(cfg, copy)
+    state, _ = load_checkpoint(copy / "checkpoint.pt", sb3_glue.RESUME_KEYS)
     assert state["frames"] == 300
     # the episode stream goes on from the checkpoint's count (not from episode 0 of the seed again)
     assert int(state["train_episodes"][0]) > episodes_at_200
@@ -131,31 +131,31 @@ def test_resume_from_an_earlier_checkpoint(sb3_run, tmp_path):
 def test_a_torchrl_folder_and_an_sb3_folder_refuse_each_other(sb3_run, tmp_path):
     cfg, run, _ = sb3_run
     with pytest.raises(ConfigError, match="different config.*algo"):
-        training.run_training(cfg_of(*TINY), run)  # the TorchRL learner in an SB3 folder
+        train.run_one(cfg_of(*TINY), run)  # the TorchRL learner in an SB3 folder
     torchrl_run = tmp_path / "torchrl"
     torchrl_run.mkdir()
     OmegaConf.save(cfg_of(*TINY), torchrl_run / "config.yaml", resolve=True)  # what a TorchRL run leaves
     with pytest.raises(ConfigError, match="different config"):
-        training.run_training(cfg, torchrl_run)
+        train.run_one(cfg, torchrl_run)
 
 
 def test_bad_settings_fail_at_start(tmp_path):
     with pytest.raises(ConfigError, match="num_envs=2: use num_envs=1"):
-        training.run_training(cfg_of("algo=sb3_sac", *TINY, "num_envs=2"), tmp_path / "a")
+        train.run_one(cfg_of("algo=sb3_sac", *TINY, "num_envs=2"), tmp_path / "a")
     assert not (tmp_path / "a").exists()
 
 
 def test_without_stable_baselines3_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "stable_baselines3", None)
     with pytest.raises(ConfigError, match=r'pip install "muscoord\[sb3\]"'):
-        sb3_learner._import_sb3()
+        sb3_glue.require_sb3()
 
 
 def test_biped_buffer_stores_each_transition_mirrored():
     from gymnasium import spaces
 
     obs_perm, action_perm = [1, 0, 2], [1, 0]
-    buffer = sb3_learner.MirroredReplayBuffer(8, spaces.Box(-1, 1, (3,)), spaces.Box(-1, 1, (2,)), device="cpu",
+    buffer = sb3_glue.MirroredReplayBuffer(8, spaces.Box(-1, 1, (3,)), spaces.Box(-1, 1, (2,)), device="cpu",
                                               obs_perm=obs_perm, action_perm=action_perm)
     obs, nxt = np.array([[1.0, 2.0, 3.0]]), np.array([[4.0, 5.0, 6.0]])
     action, reward = np.array([[0.1, 0.2]]), np.array([0.5])
@@ -170,10 +170,10 @@ def test_biped_buffer_stores_each_transition_mirrored():
 def test_biped_run_mirrors_into_the_replay_buffer(tmp_path):
     cfg = cfg_of("algo=sb3_sac", "task=biped", *TINY, "total_frames=150", "eval.final_episodes=1",
                  "eval.final_stochastic=false")
-    training.run_training(cfg, tmp_path / "run")
-    state, _ = load_checkpoint(tmp_path / "run" / "checkpoint.pt", sb3_learner.RESUME_KEYS + ("replay",))
+    train.run_one(cfg, tmp_path / "run")
+    state, _ = load_checkpoint(tmp_path / "run" / "checkpoint.pt", sb3_glue.RESUME_KEYS + ("replay",))
     buffer = pickle.loads(state["replay"])
-    assert isinstance(buffer, sb3_learner.MirroredReplayBuffer)
+    assert isinstance(buffer, sb3_glue.MirroredReplayBuffer)
     assert buffer.buffer_size == 2 * 150 and buffer.full  # every transition twice: sized to the run
     obs_perm = buffer.obs_perm
     np.testing.assert_array_equal(buffer.observations[1:300:2, 0], buffer.observations[0:300:2, 0][:, obs_perm])
@@ -183,8 +183,8 @@ def test_analyze_reads_an_sb3_run(sb3_run, tmp_path, monkeypatch):
     from runners import analyze
 
     cfg, run, _ = sb3_run
-    loaded_cfg, policy, frames = sb3_learner.load_policy(run)
-    assert frames == 300 and sb3_learner.is_sb3(loaded_cfg)
+    loaded_cfg, policy, frames = policies.load_policy(run)
+    assert frames == 300 and sb3_glue.is_sb3(loaded_cfg)
     env = build_env(loaded_cfg, num_envs=1, seed=5)
     td = env.reset()
     model = sb3.SAC.load(io.BytesIO(load_checkpoint(run / "checkpoint.pt", ("sb3_model",))[0]["sb3_model"]))

@@ -67,14 +67,14 @@ def test_evaluate_returns_each_episode_and_episodes_csv_holds_them(tmp_path):
 def test_a_training_run_leaves_episodes_csv_beside_results_json(tmp_path):
     from hydra import compose, initialize_config_dir
 
-    from muscoord import training
+    from muscoord import train
     from muscoord.config import CONF_DIR
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("config", overrides=["logger=none", "progress=false", "freq=20", "total_frames=100",
                                            "algo.hidden=[16,16]", "algo.batch_size=16", "algo.warmup_frames=50",
                                            "frames_per_batch=50", "eval.episodes=1", "eval.final_episodes=3"])
-    results = training.run_training(cfg, tmp_path / "run")
+    results = train.run_one(cfg, tmp_path / "run")
     table = read_episodes(tmp_path / "run" / "episodes.csv")
     assert set(table) == {"deterministic", "stochastic"}   # eval.final_stochastic is on by default
     det = table["deterministic"]
@@ -117,7 +117,7 @@ def make_result(rng, bound, level):
 
 
 def write_run(root, rng, task, freq, obs, ctrl, seed, episodes_file=True):
-    """A finished run folder as muscoord.training leaves it: config.yaml, metrics.csv with two
+    """A finished run folder as muscoord.train leaves it: config.yaml, metrics.csv with two
     evaluations, results.json (with the stochastic evaluation's keys), episodes.csv."""
     folder = root / task / obs / f"{freq}hz" / ctrl / f"seed{seed}"
     folder.mkdir(parents=True)

@@ -17,8 +17,9 @@ from hydra import compose, initialize_config_dir
 
 from muscoord import make_env
 from muscoord.config import CONF_DIR, ConfigError
-from muscoord.mirror import mirror_indices, mirror_transition
-from muscoord import training
+from muscoord import policies, train
+from muscoord.mirror import REPLAY_KEYS, mirror_indices, mirror_transition
+from muscoord.rundir import TrainingError
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ["logger=none", "progress=false", "freq=20", "total_frames=300", "algo.hidden=[32,32]", "algo.batch_size=32",
@@ -46,7 +47,7 @@ def test_default_config_is_the_spec_default():
 def test_mirroring_twice_is_identity(obs, controller):
     task = cfg_of("task=biped").task
     env = make_env("biped", controller, obs, freq=10, num_envs=3)
-    r = env.rollout(4, break_when_any_done=False).reshape(-1).select(*training.REPLAY_KEYS)
+    r = env.rollout(4, break_when_any_done=False).reshape(-1).select(*REPLAY_KEYS)
     perms = mirror_indices(task, controller[:2], obs)
     once = mirror_transition(r, *perms)
     twice = mirror_transition(once, *perms)
@@ -155,8 +156,8 @@ def test_kill_and_resume_continues_without_gaps(tmp_path):
 
 def test_same_seed_same_first_frames(tmp_path):
     cfg = cfg_of(*TINY, "total_frames=1000", "eval.interval=500")
-    a = training.run_training(cfg, tmp_path / "a")
-    b = training.run_training(cfg, tmp_path / "b")
+    a = train.run_one(cfg, tmp_path / "a")
+    b = train.run_one(cfg, tmp_path / "b")
     assert a["normalized_return_mean"] == b["normalized_return_mean"]
 
     def rows(p):
@@ -166,7 +167,7 @@ def test_same_seed_same_first_frames(tmp_path):
     ra, rb = rows(tmp_path / "a"), rows(tmp_path / "b")
     assert len(ra) == 20 and ra == rb
     assert ra[-1]["loss_qvalue"] != ""
-    training.run_training(cfg_of(*TINY, "total_frames=1000", "eval.interval=500", "seed=1"), tmp_path / "c")
+    train.run_one(cfg_of(*TINY, "total_frames=1000", "eval.interval=500", "seed=1"), tmp_path / "c")
     assert rows(tmp_path / "c") != ra
 
 
@@ -185,8 +186,8 @@ def test_nan_loss_stops_and_keeps_last_checkpoint(tmp_path, monkeypatch):
 
     monkeypatch.setattr(PackedSAC, "update", poisoned)
     cfg = cfg_of(*TINY, "total_frames=1000", "checkpoint.interval=100", "eval.interval=1000")
-    with pytest.raises(training.TrainingError, match="non-finite loss_qvalue at frame 400.*frame 300"):
-        training.run_training(cfg, tmp_path / "run")
+    with pytest.raises(TrainingError, match="non-finite loss_qvalue at frame 400.*frame 300"):
+        train.run_one(cfg, tmp_path / "run")
     assert torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)["frames"] == 300
     assert "non-finite loss_qvalue" in (tmp_path / "run" / "train.log").read_text()
 
@@ -215,13 +216,13 @@ def test_small_runs_leave_their_files(tmp_path, overrides):
 
 def test_config_error_class_is_raised_for_bad_values(tmp_path):
     with pytest.raises(ConfigError, match="eval.episodes"):
-        training.run_training(cfg_of(*TINY, "eval.episodes=0", "total_frames=300"), tmp_path / "x")
+        train.run_one(cfg_of(*TINY, "eval.episodes=0", "total_frames=300"), tmp_path / "x")
 
 
 def test_wandb_logger_runs_offline(tmp_path):
     cfg = cfg_of(*[o for o in TINY if o != "logger=none"], "logger=wandb", "total_frames=200",
                  "eval.interval=200", "eval.final_stochastic=false")
-    training.run_training(cfg, tmp_path / "run")
+    train.run_one(cfg, tmp_path / "run")
     runs = list((tmp_path / "run" / "wandb").glob("offline-run-*/*.wandb"))
     assert len(runs) == 1 and "monoped-nominal-20hz-mc-s0" in runs[0].name
 
@@ -255,14 +256,14 @@ def test_old_run_folder_names_the_task_keys_it_lacked(tmp_path, caplog):
 
     from omegaconf import OmegaConf, open_dict
 
-    from muscoord.agent import make_sac
+    from muscoord.bench.torchrl_sac import make_sac
 
     cfg = cfg_of(*TINY)
     sac = make_sac(cfg.algo, obs_dim=11, action_dim=8, gamma=float(cfg.algo.gamma), device="cpu")
     torch.save({"sac": sac.state_dict(), "frames": 0}, tmp_path / "checkpoint.pt")
     OmegaConf.save(cfg, tmp_path / "config.yaml")
     with caplog.at_level(logging.WARNING, logger="muscoord"):
-        training.load_policy(tmp_path)
+        policies.load_policy(tmp_path)
     assert "defaults" not in caplog.text  # a complete folder: nothing to say
     clip, z = float(cfg.task.qvel_clip), list(cfg.task.healthy.z)
     with open_dict(cfg):
@@ -270,7 +271,7 @@ def test_old_run_folder_names_the_task_keys_it_lacked(tmp_path, caplog):
         del cfg.task.healthy.z
     OmegaConf.save(cfg, tmp_path / "config.yaml")
     with caplog.at_level(logging.WARNING, logger="muscoord"):
-        loaded, _, _ = training.load_policy(tmp_path)
+        loaded, _, _ = policies.load_policy(tmp_path)
     assert f"task.qvel_clip={clip!r}" in caplog.text and "task.healthy.z=" in caplog.text
     assert float(loaded.task.qvel_clip) == clip and list(loaded.task.healthy.z) == z
 
@@ -280,7 +281,7 @@ def test_progress_bar_into_a_log_redraws_rarely(tmp_path, capsys):
     the bar redraws at most once a minute there, not once per collected batch."""
     cfg = cfg_of(*[o for o in TINY if o != "progress=false"], "progress=true", "total_frames=600",
                  "eval.interval=600", "eval.final_stochastic=false")
-    training.run_training(cfg, tmp_path / "run")
+    train.run_one(cfg, tmp_path / "run")
     err = capsys.readouterr().err
     draws = err.count("frame/s")  # each redraw shows the rate ("?frame/s" before there is one)
     assert 1 <= draws <= 3, err  # opened and closed; 600 frames are 12 batches of 50
@@ -289,7 +290,7 @@ def test_progress_bar_into_a_log_redraws_rarely(tmp_path, capsys):
 def test_a_solo_run_updates_right_after_each_env_step_by_default(tmp_path, monkeypatch):
     """SPEC §7: a solo run (a pack of one) takes one gradient step right after each env step
     once past the warm-up; frames_per_batch=50 (the deviation) takes 50 steps, then 50 updates."""
-    from muscoord import pack
+    from muscoord.learners import packed as pack
     from muscoord.packed_sac import PackedSAC
 
     events = []
@@ -306,20 +307,20 @@ def test_a_solo_run_updates_right_after_each_env_step_by_default(tmp_path, monke
     monkeypatch.setattr(pack, "step", step)
     monkeypatch.setattr(PackedSAC, "update", update)
     per_step = [o for o in TINY if not o.startswith("frames_per_batch")]
-    training.run_training(cfg_of(*per_step, "total_frames=200", "eval.interval=200"), tmp_path / "a")
+    train.run_one(cfg_of(*per_step, "total_frames=200", "eval.interval=200"), tmp_path / "a")
     trace = "".join(events)
     assert trace == "S" * 100 + "SU" * 100, trace[:300]
     events.clear()
-    training.run_training(cfg_of(*per_step, "total_frames=200", "eval.interval=200", "frames_per_batch=50"),
+    train.run_one(cfg_of(*per_step, "total_frames=200", "eval.interval=200", "frames_per_batch=50"),
                           tmp_path / "b")
     assert "".join(events) == "S" * 100 + ("S" * 50 + "U" * 50) * 2
 
 
-@pytest.mark.parametrize("override", ["algo.fast_loss=true", "algo.compile=true", "algo.cudagraphs=true",
-                                      "algo.fused_adam=false", "num_envs=2"])
+@pytest.mark.parametrize("override", ["+algo.fast_loss=true", "+algo.compile=true", "+algo.cudagraphs=true",
+                                      "+algo.fused_adam=false", "num_envs=2"])
 def test_options_of_the_old_learner_are_refused_before_any_folder(tmp_path, override):
     key = override.split("=")[0]
     with pytest.raises(ConfigError, match=re.escape(override.split("=")[0].split(".")[-1])) as err:
-        training.run_training(cfg_of(*TINY, override), tmp_path / "run")
+        train.run_one(cfg_of(*TINY, override), tmp_path / "run")
     assert "\n" not in str(err.value) and key.split(".")[-1] in str(err.value)
     assert not (tmp_path / "run").exists()

@@ -10,14 +10,9 @@ loss_function: l2
 warmup_frames: 1000         # uniform-random actions before the policy acts (and learns)
 c_nu: 0.5                   # γ = 1 - c_ν / ν_c (20 Hz 0.975, 10 Hz 0.95, 5 Hz 0.9, 3 Hz 0.8333)
 gamma: ${discount:${algo.c_nu},${freq}}   # derived; never typed by hand
-# Training runs use the packed learner (muscoord/packed_sac.py: fused Adam, a solo run is a pack of one).
-# The next five configure muscoord/agent.py (TorchRL's SACLoss) for `python -m runners.bench train` only;
-# a training run refuses any value but these.
-fast_loss: false            # false: TorchRL's SACLoss.forward; true: the same losses on plain tensors
-fused_adam: true            # one fused Adam kernel per optimizer (CPU and CUDA)
-compile: false              # torch.compile the loss (needs fast_loss); slower on CPU, try it on CUDA
-compile_mode: null          # torch.compile mode: null (default) | reduce-overhead | max-autotune
-cudagraphs: false           # CUDA only: capture the whole update in a CUDA graph (TorchRL CudaGraphModule)
+# Training runs use the packed learner (muscoord/learners/packed.py, muscoord/packed_sac.py: fused Adam;
+# a solo run is a pack of one). The TorchRL SACLoss learner's options (fast_loss, fused_adam, compile,
+# compile_mode, cudagraphs) belong to the bench's reference (muscoord/bench/torchrl_sac.py) and are refused here.
 num_threads: null           # torch intra-op threads; null: runners.train divides the cores among parallel
                             # jobs (joblib n_jobs, submitit cpus_per_task); 1 is robust on busy 2-core machines
 precision: fp32             # fp32 | bf16: the packed learner's matmuls under autocast in bfloat16 (weights, Adam state

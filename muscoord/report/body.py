@@ -16,6 +16,7 @@ from __future__ import annotations
 import statistics
 from collections import Counter
 
+from muscoord.config import load_group
 from muscoord.report import grid
 from muscoord.report.collect import Run
 
@@ -23,7 +24,6 @@ from muscoord.report.collect import Run
 def default_body(task: str) -> float | None:
     """density x mass_scale of conf/task/<task>.yaml, None when it cannot be read."""
     try:
-        from muscoord.config import load_group
         cfg = load_group("task", task)
         return round(float(cfg.density) * float(cfg.get("mass_scale", 1.0) or 1.0), 6)
     except Exception:  # no conf/ beside the package, unknown task, no density: no default

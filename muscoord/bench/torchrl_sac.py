@@ -1,4 +1,8 @@
-"""SAC from TorchRL pieces (SPEC §7): networks, loss, target updater, optimizers.
+"""SAC from TorchRL pieces (SPEC §7): the bench's reference learner; no training run uses it.
+
+Runs train with the packed learner (muscoord/packed_sac.py). This is the learner of the
+old TorchRL Collector loop, kept so `python -m runners.bench train` can time TorchRL's own
+`SACLoss` beside it (and the old loop's checkpoints still have their maker).
 
 Modelled on TorchRL's `sota-implementations/sac`: a tanh-squashed Gaussian actor
 and twin Q critics, MLPs of `algo.hidden` (256 x 256 ReLU), `SACLoss` with automatic
@@ -40,6 +44,7 @@ from typing import Callable
 
 import torch
 import torch.nn.functional as F
+from tensordict import TensorDict
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.data import Bounded
@@ -47,7 +52,8 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.modules.distributions.utils import safetanh_noeps
 from torchrl.objectives import SACLoss, SoftUpdate
 
-LOSS_KEYS = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")
+from muscoord.packed_sac import LOSS_KEYS, critic_distance
+
 
 
 @dataclass
@@ -185,8 +191,6 @@ def _make_update(sac: SAC, compute, *, cudagraphs: bool):
 
 def _reference_losses(loss: SACLoss):
     """TorchRL's SACLoss.forward on the tensors, rebuilt into a TensorDict."""
-    from tensordict import TensorDict
-
     def compute(obs, action, reward, next_obs, done, terminated):
         td = TensorDict({"observation": obs, "action": action,
                          "next": {"observation": next_obs, "reward": reward, "done": done,
@@ -195,15 +199,6 @@ def _reference_losses(loss: SACLoss):
         return {k: out[k] for k in LOSS_KEYS}
 
     return compute
-
-
-def critic_distance(a: torch.Tensor, b: torch.Tensor, loss_function: str) -> torch.Tensor:
-    """Elementwise critic loss between Q and its target, as SACLoss's `loss_function`: l2, l1, smooth_l1."""
-    if loss_function == "l2":
-        return (a - b) ** 2
-    if loss_function == "l1":
-        return (a - b).abs()
-    return F.smooth_l1_loss(a, b, reduction="none")
 
 
 class _FastSACLoss:

@@ -1,0 +1,96 @@
+"""A run's config checked before anything is built: `validate`, `resolve_device`, `identity`.
+
+Every learner's run goes through `validate` first (muscoord.train), so a bad value is a
+one-line ConfigError naming it and the allowed ones, before any folder is made.
+"""
+
+from __future__ import annotations
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import InterpolationResolutionError
+
+from muscoord.config import ConfigError, check_choice
+from muscoord.loggers import check_logger
+
+PRECISIONS = ("fp32", "bf16")  # algo.precision of the packed learner's matmuls
+METRICS_INTERVAL = 50  # frames per metrics.csv row when a config has no metrics_interval
+# algo keys of the TorchRL SACLoss learner (muscoord/bench/torchrl_sac.py, the bench's reference)
+# that no training run has: any value but these is refused in one line.
+LEGACY_LEARNER_KEYS = {"fast_loss": False, "compile": False, "compile_mode": None, "cudagraphs": False,
+                       "fused_adam": True}
+
+
+def resolve_device(name: str) -> torch.device:
+    """'auto' picks cuda when present, else cpu; anything else not cpu/cuda is a ConfigError."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except (RuntimeError, TypeError):
+        raise ConfigError(f"unknown device {name!r}; allowed: auto, cpu, cuda, cuda:<index>") from None
+    if device.type not in ("cpu", "cuda"):
+        raise ConfigError(f"device {name!r}: muscoord runs on cpu or cuda; use device=auto, cpu or cuda")
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"device {name!r} asked for but no CUDA device is present; use device=cpu or auto")
+    return device
+
+
+def positive_int(name: str, value) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+        raise ConfigError(f"{name} must be a positive integer, got {value!r}")
+    return value
+
+
+def metrics_interval(cfg: DictConfig) -> int:
+    """Frames per metrics.csv row (`metrics_interval`, 50 when absent), the same for every learner."""
+    value = cfg.get("metrics_interval", METRICS_INTERVAL)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(f"metrics_interval must be a positive integer (frames per metrics.csv row), got {value!r}")
+    return value
+
+
+def validate(cfg: DictConfig) -> None:
+    """Clear errors for values that would otherwise fail deep inside the run."""
+    try:  # a resolver's ConfigError (algo.gamma's discount, e.g. algo.c_nu=30 at 20 Hz, freq=0) surfaces here
+        OmegaConf.to_container(cfg, resolve=True)
+    except InterpolationResolutionError as err:
+        cause = err.__cause__
+        line = str(cause) if isinstance(cause, ConfigError) else str(err).splitlines()[0]
+        raise ConfigError(line.removeprefix("ConfigError raised while resolving interpolation: ")) from None
+    seed = cfg.seed
+    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < 2**31:
+        raise ConfigError(f"seed must be a whole number from 0 to 2**31 - 1, got {seed!r} "
+                          f"({type(seed).__name__}); e.g. seed=3")
+    for name in ("total_frames", "eval.interval", "eval.episodes", "eval.final_episodes", "checkpoint.interval",
+                 "frames_per_batch", "num_envs", "algo.batch_size"):
+        positive_int(name, OmegaConf.select(cfg, name))
+    if cfg.total_frames <= cfg.algo.warmup_frames:
+        raise ConfigError(
+            f"total_frames={cfg.total_frames} is not above the random warm-up "
+            f"algo.warmup_frames={cfg.algo.warmup_frames}: nothing would be learnt"
+        )
+    metrics_interval(cfg)
+    check_choice("resume", cfg.resume, ("auto", "never"))
+    check_choice("algo.precision", str(cfg.algo.get("precision", "fp32")), PRECISIONS)
+    for key, default in LEGACY_LEARNER_KEYS.items():
+        if cfg.algo.get(key, default) != default:
+            raise ConfigError(f"algo.{key}={cfg.algo.get(key)}: runs train with the packed learner "
+                              f"(muscoord/packed_sac.py), which has no {key}; it configures the TorchRL SACLoss "
+                              f"reference of `python -m runners.bench train` only. Drop algo.{key}")
+    resolve_device(str(cfg.device))  # an unknown device, or cuda without one, before any folder
+    check_logger(cfg)
+
+
+def identity(cfg: DictConfig) -> dict:
+    """What identifies a run in tables: task, controller, obs, freq, seed, budget."""
+    return {
+        "task": str(cfg.task.name),
+        "density": float(cfg.task.density),
+        "mass_scale": float(cfg.task.mass_scale),
+        "controller": str(cfg.controller.tag),
+        "obs": str(cfg.obs.name),
+        "freq": int(cfg.freq),
+        "seed": int(cfg.seed),
+        "total_frames": int(cfg.total_frames),
+    }
