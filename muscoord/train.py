@@ -81,8 +81,8 @@ def run(cfg: DictConfig, run_dirs, seeds=None, on_accept: Callable[[], None] | N
     try:
         learner = learner_of(cfg)
         validate(cfg)
-        seeds = [int(cfg.seed)] if seeds is None else seeds
         learner.check(cfg, seeds)
+        seeds = [int(cfg.seed)] if seeds is None else seeds
         device = resolve_device(str(cfg.device))
         todo, done = plan(cfg, seeds, run_dirs)
     except ConfigError:

@@ -1,14 +1,17 @@
-"""Benchmarks: `python -m runners.bench env`.
+"""Benchmarks: `python -m runners.bench env | step | train`.
 
 env: simulated substeps per second of a bare C loop of mj_step against our env,
-     1 and 8 envs, at 3 and 20 Hz (muscoord.benchmarks.env_benchmark).
+     1 and 8 envs, at 3 and 20 Hz (muscoord.bench.env.env_benchmark).
 step: where one control step of the env goes: substeps, the env's bookkeeping, the
-     controller and observation transforms (muscoord.benchmarks.step_breakdown).
-train: SAC gradient updates per second, ours against stable-baselines3's SAC.train
-     (optional: pip install -e ".[bench]"), training frames per second against
-     1 / (env + update time), and the packed learner (K seeds in one process, fp32 and
-     bf16): learner-updates/s against SB3 and the packed 5 Hz loop's core-ms per
-     learner-frame, ending with goal lines (muscoord.benchmarks.train_benchmark).
+     controller and observation transforms (muscoord.bench.env.step_breakdown).
+train: first the CPU (its bf16 flags) and the measured matmul peaks (muscoord.bench.machine);
+     then SAC gradient updates per second of the TorchRL SACLoss reference learner against
+     stable-baselines3's SAC.train (optional: pip install -e ".[bench]"); the packed learner
+     (K seeds in one process, fp32 and bf16): learner-updates/s, all K learners together,
+     against SB3 and against the matmul peak's limit; and the training loop itself
+     (muscoord.learners.packed: build_pack, step, learn) at 5 Hz, its core-ms per
+     learner-frame against its limit (muscoord.bench.learners.train_benchmark); ending with
+     goal lines (muscoord.bench.tables).
 """
 
 from __future__ import annotations
@@ -17,24 +20,25 @@ import argparse
 import os
 import platform
 
-from muscoord.benchmarks import (
+from muscoord.bench.env import (
     cpu_ticks,
     env_benchmark,
     format_env_goals,
     format_env_table,
     format_step_table,
-    format_train_goals,
-    format_train_table,
     steal_share,
     step_breakdown,
-    train_benchmark,
 )
+from muscoord.bench.learners import train_benchmark
+from muscoord.bench.machine import cpu_info, format_cpu_line, format_peaks, matmul_peaks
+from muscoord.bench.tables import format_train_goals, format_train_table
 from muscoord.config import ConfigError
 
 # An env round is a 20 s episode of each contender, in turns (a few seconds): the ratios
 # are medians over this many rounds.
 ENV_REPEATS = 11
 TRAIN_REPEATS = 3
+PEAK_SECONDS = 1.0  # of each matmul peak (precision x threads), in rounds
 
 
 def main(argv=None) -> None:
@@ -43,6 +47,9 @@ def main(argv=None) -> None:
     parser.add_argument("what", choices=["env", "step", "train"], help="which benchmark to run")
     parser.add_argument("--freq", type=int, default=3, help="step: the control frequency, Hz (default 3)")
     parser.add_argument("--num-envs", type=int, default=1, help="step: envs in the batch (default 1)")
+    parser.add_argument("--bf16", action="store_true",
+                        help="train: time the bf16 cells on a CPU without native bf16 too (there its matmuls are "
+                             "emulated, ~10x slower than fp32, and the bench takes 2-3x as long)")
     parser.add_argument("--repeats", type=int, default=None,
                         help=f"rounds of interleaved runs (default: env {ENV_REPEATS}, train {TRAIN_REPEATS}); "
                              "env: medians over rounds, step and train: the best round")
@@ -64,7 +71,16 @@ def main(argv=None) -> None:
             parts = step_breakdown(freq=args.freq, repeats=args.repeats or ENV_REPEATS, num_envs=args.num_envs)
             print(format_step_table(parts, freq=args.freq, num_envs=args.num_envs))
         elif args.what == "train":
-            result = train_benchmark(repeats=args.repeats or TRAIN_REPEATS)
+            cpu = cpu_info()
+            print(format_cpu_line(cpu))
+            peaks = matmul_peaks(seconds=PEAK_SECONDS)
+            print(format_peaks(peaks) + "\n", flush=True)
+            precisions = ("fp32", "bf16") if cpu["native_bf16"] is not False or args.bf16 else ("fp32",)
+            if precisions == ("fp32",):
+                print("bf16 cells skipped: no native bf16 on this CPU (its bf16 matmuls are emulated: "
+                      f"{peaks['bf16'][1]:.1f} against fp32's {peaks['fp32'][1]:.1f} GFLOP/s above); --bf16 times them\n")
+            result = {**train_benchmark(repeats=args.repeats or TRAIN_REPEATS, precisions=precisions),
+                      "cpu": cpu, "peaks": peaks}
             print(format_train_table(result))
     except ConfigError as err:  # a bad --freq or --num-envs: say so, no trace
         parser.error(str(err))

@@ -5,7 +5,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from muscoord.benchmarks import env_benchmark, format_env_table, format_step_table, step_breakdown
+from muscoord.bench.env import env_benchmark, format_env_table, format_step_table, step_breakdown
 
 
 def test_env_benchmark_rows():
@@ -24,7 +24,7 @@ def test_interleaved_round_runs_every_contender_from_the_same_start():
     """The bare loop, the env and the physics-only env step the same physics: after a
     round, env 0 of each is where the bare loop is (the standing action: θ_eq = 0 and
     k = 1000 Nm/rad on every pair)."""
-    from muscoord.benchmarks import _bare_loop, _interleaved_round, _standing_action
+    from muscoord.bench.env import _bare_loop, _interleaved_round, _standing_action
     from muscoord.make import make_env
 
     env, physics = (make_env("monoped", "mc", "nominal", freq=20, num_envs=2, seed=0) for _ in range(2))
@@ -65,7 +65,7 @@ def test_sb3_contender_leaves_no_log_folder(tmp_path, monkeypatch):
     pytest.importorskip("stable_baselines3")
     import tempfile
 
-    from muscoord.benchmarks import _algo_config, _sb3_learner
+    from muscoord.bench.learners import _algo_config, _sb3_learner
 
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     model = _sb3_learner(_algo_config(batch_size=32), obs_dim=11, action_dim=8, fill=64)
@@ -74,7 +74,7 @@ def test_sb3_contender_leaves_no_log_folder(tmp_path, monkeypatch):
 
 
 def test_steal_share():
-    from muscoord.benchmarks import cpu_ticks, steal_share
+    from muscoord.bench.env import cpu_ticks, steal_share
 
     assert steal_share((10, 1000), (60, 2000)) == pytest.approx(0.05)
     assert steal_share(None, (60, 2000)) is None and steal_share((10, 1000), (10, 1000)) is None
@@ -83,7 +83,7 @@ def test_steal_share():
 
 
 def test_env_goals_say_met_or_missed_and_flag_a_busy_host():
-    from muscoord.benchmarks import format_env_goals
+    from muscoord.bench.env import format_env_goals
 
     def row(freq, n, threads, ratio, speedup):
         return {"freq": freq, "num_envs": n, "threads": threads, "ratio": ratio, "speedup": speedup}
@@ -101,17 +101,19 @@ def test_env_goals_say_met_or_missed_and_flag_a_busy_host():
     assert "busy" not in format_env_goals(rows, steal=None)
 
 
+NATIVE = {"model": "test CPU", "flags": {"avx512f": True, "avx512_bf16": True, "amx_bf16": False}, "native_bf16": True}
+EMULATED = {"model": "test CPU", "flags": {"avx512f": False, "avx512_bf16": False, "amx_bf16": False},
+            "native_bf16": False}
+PEAKS = {"fp32": {1: 50.0, 2: 90.0}, "bf16": {1: 100.0, 2: 180.0}}  # GFLOP/s, made up
+
+
 def test_packed_bench_rows_tables_and_goal_lines():
     """The packed learner's rows (tiny sizes), its tables, and the goal lines `bench train` ends with."""
     import re
 
-    from muscoord.benchmarks import (
-        format_packed_loop_table,
-        format_packed_updates_table,
-        format_train_goals,
-        packed_loop_benchmark,
-        packed_update_benchmark,
-    )
+    from muscoord.bench import machine
+    from muscoord.bench.learners import packed_loop_benchmark, packed_update_benchmark
+    from muscoord.bench.tables import format_packed_loop_table, format_packed_updates_table, format_train_goals
 
     tiny = dict(hidden=[16, 16], batch_size=16)
     updates = packed_update_benchmark(threads=(1,), updates=2, repeats=2, fill=64, **tiny)
@@ -126,63 +128,204 @@ def test_packed_bench_rows_tables_and_goal_lines():
     assert [(r["K"], r["precision"]) for r in loop] == [(1, "fp32"), (1, "bf16"), (5, "fp32"), (5, "bf16")]
     for r in loop:  # core-ms = wall ms x cores used, per learner-frame
         assert r["wall_ms"] > 0 and r["cores"] >= r["threads"] and r["core_ms"] == pytest.approx(r["wall_ms"] * r["cores"])
-        assert 0 < r["env_ms"] < r["wall_ms"]
-    assert "| packed K=5 bf16 |" in format_packed_updates_table(updates) and "16x16 ReLU, batch 16" in \
-        format_packed_updates_table(updates)
-    assert format_packed_loop_table(loop).count("\n") == 3 + len(loop)
+        assert 0 < r["env_ms"] < r["wall_ms"] and r["env_core_ms"] == pytest.approx(r["env_ms"] * r["cores"])
+        assert (r["hidden"], r["batch_size"]) == ([16, 16], 16)
+    table = format_packed_updates_table(updates, PEAKS)
+    assert "| packed K=5 bf16 |" in table and "16x16 ReLU, batch 16" in table
+    assert "| learner-updates/s, all K learners together |" in table
+    limit = PEAKS["fp32"][1] / machine.update_gflop([16, 16], 16)  # 1 thread: peak per core x 1 / GFLOP
+    k5 = next(r for r in updates if r["contender"] == "K=5 fp32")
+    assert f"| {k5['per_learner']:,.1f} | {limit:,.0f} | {k5['per_learner'] / limit:.2f} |" in table
+    loop_table = format_packed_loop_table(loop, PEAKS)
+    assert loop_table.count("\n") == 3 + len(loop)
+    r = loop[2]  # K=5 fp32: the update at the peak per core, plus the env's core-ms as measured
+    frame_limit = machine.update_gflop([16, 16], 16) / PEAKS["fp32"][1] * 1e3 + r["env_core_ms"]
+    assert f"| {r['core_ms']:.2f} | {frame_limit:.2f} | {r['core_ms'] / frame_limit:.2f} |" in loop_table
+    assert "| - | - |" in format_packed_loop_table(loop)  # no peaks measured: no limits
 
-    lines = format_train_goals({"packed_updates": updates, "packed_loop": loop}, steal=0.0).splitlines()
+    result = {"packed_updates": updates, "packed_loop": loop, "cpu": NATIVE, "peaks": PEAKS}
+    lines = format_train_goals(result, steal=0.0).splitlines()
     assert len(lines) == 4
-    for line, precision in zip(lines, ["fp32", "bf16", "fp32", "bf16"]):
-        assert re.fullmatch(r"goal: packed 5 learners, .*\(" + precision + r", 1 torch thread.*\): .* \((met|missed)\)", line)
-    assert lines[2].startswith("goal: packed 5 learners, core-ms per learner-frame at 5 Hz <= 8 (fp32")
+    for line, precision in zip(lines, ["fp32", "fp32", "bf16", "bf16"]):
+        assert re.fullmatch(r"goal: packed 5 learners " + precision + r": .*\(1 torch thread.*\): .* \((met|missed)\)",
+                            line)
+    assert lines[1].startswith("goal: packed 5 learners fp32: core-ms per learner-frame at 5 Hz <= 1.6x its limit")
+    assert lines[3].startswith("goal: packed 5 learners bf16: core-ms per learner-frame at 5 Hz <= 2x its limit")
     if have_sb3:
-        assert lines[0].startswith("goal: packed 5 learners, updates/s per learner vs SB3 >= 3x (fp32")
-        value = float(re.search(r": ([0-9.]+)x \(", lines[1]).group(1))
+        assert lines[0].startswith("goal: packed 5 learners fp32: learner-updates vs SB3 >= 3x (1 torch thread")
+        value = float(re.search(r": ([0-9.]+)x \(", lines[2]).group(1))
         bf16 = next(r for r in updates if r["contender"] == "K=5 bf16")
         assert value == pytest.approx(bf16["vs_sb3"], abs=0.005)
-        assert lines[1].endswith("(met)") == (bf16["vs_sb3"] >= 3.0)
+        assert lines[2].endswith("(met)") == (bf16["vs_sb3"] >= 5.0)
+
+
+def test_packed_loop_benchmark_times_the_training_loop_s_own_functions(monkeypatch):
+    """The loop benchmark builds its pack with muscoord.learners.packed.build_pack and steps
+    and learns through packed.step and packed.learn, the functions training runs: every
+    frame a step (warm-up, first-call, timed), every frame past the warm-up an update."""
+    from muscoord.bench.learners import packed_loop_benchmark
+    from muscoord.learners import packed
+
+    calls = {"build_pack": 0, "step": 0, "learn": 0, "env": 0}
+
+    def counted(name, fn):
+        def wrapper(*args, **kwargs):
+            calls[name] += 1
+            return fn(*args, **kwargs)
+        return wrapper
+
+    for name in ("build_pack", "step", "learn"):
+        monkeypatch.setattr(packed, name, counted(name, getattr(packed, name)))
+    frames, warmup = 3, 2
+    rows = packed_loop_benchmark(threads=(1,), sizes=(2,), precisions=("fp32",), frames=frames, repeats=1,
+                                 warmup=warmup, hidden=[32, 32], batch_size=32)
+    assert calls["build_pack"] == 1
+    assert calls["step"] == warmup + 2 + frames  # warm-up, first-call paths, one timed round
+    assert calls["learn"] == 2 + frames  # none in the warm-up (uniform random actions)
+    (row,) = rows
+    assert (row["K"], row["threads"], row["hidden"], row["batch_size"]) == (2, 1, [32, 32], 32)
+    assert 0 < row["env_ms"] < row["wall_ms"]
+
+
+def test_sac_update_flops():
+    """≈ 0.57 GFLOP per update at the bench's sizes, and exactly the matmul FLOPs that torch
+    counts in a real PackedSAC.update (forward and backward) at other sizes."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from muscoord.bench import machine
+    from muscoord.bench.learners import _algo_config, _packed_learner
+
+    assert machine.SAC_UPDATE_GFLOP == pytest.approx(0.57, rel=0.10)
+    assert machine.SAC_UPDATE_GFLOP == machine.sac_update_flops(11, 8, [256, 256], 256) / 1e9
+    assert machine.sac_update_flops(batch=512) == 2 * machine.sac_update_flops()
+    algo = _algo_config(hidden=[32, 24], batch_size=16)
+    sac, replay = _packed_learner(algo, 1, "fp32", obs_dim=5, action_dim=3, fill=32, capacity=32)
+    batch = replay.sample(16)
+    with FlopCounterMode(display=False) as counter:
+        sac.update(batch)
+    assert counter.get_total_flops() == machine.sac_update_flops(5, 3, [32, 24], 16)
+
+
+def test_cpu_info_and_matmul_peak(tmp_path):
+    from muscoord.bench import machine
+
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("processor\t: 0\nmodel name\t: Some CPU 9000\nflags\t\t: fpu avx2 avx512f amx_bf16\n")
+    info = machine.cpu_info(str(cpuinfo))
+    assert info == {"model": "Some CPU 9000", "flags": {"avx512f": True, "avx512_bf16": False, "amx_bf16": True},
+                    "native_bf16": True}
+    unknown = machine.cpu_info(str(tmp_path / "none"))  # not Linux: what platform says, flags not known
+    assert unknown["model"] and unknown["native_bf16"] is None and set(unknown["flags"].values()) == {None}
+    assert "native bf16: yes" in machine.format_cpu_line(info)
+    peaks = machine.matmul_peaks(threads=(1,), size=64, seconds=0.04, rounds=1)
+    assert set(peaks) == {"fp32", "bf16"} and all(peaks[p][1] > 0 for p in peaks)
+    # the peak per core: the best per-thread rate measured (fp32: 1 thread's 50, not 2 threads' 90 / 2)
+    assert machine.per_core_peak(PEAKS, "fp32") == 50.0 and machine.per_core_peak(PEAKS, "bf16") == 100.0
+    assert machine.updates_limit(PEAKS, "fp32", 2) == pytest.approx(2 * 50.0 / machine.SAC_UPDATE_GFLOP)
+    assert machine.frame_limit(PEAKS, "fp32", 2, env_core_ms=1.0) == pytest.approx(
+        machine.SAC_UPDATE_GFLOP / 50.0 * 1e3 + 1.0)
+    assert machine.updates_limit({"fp32": {1: 50.0}}, "bf16", 1) is None and machine.per_core_peak(None, "fp32") is None
+
+
+def _goal_rows():
+    updates = [{"K": 5, "precision": p, "threads": t, "vs_sb3": v}
+               for p, t, v in (("fp32", 1, 1.5), ("fp32", 2, 1.9), ("bf16", 1, 5.2), ("bf16", 2, 2.9))]
+    loop = [{"K": 5, "precision": p, "threads": t, "cores": 2, "core_ms": c, "env_core_ms": 1.0}
+            for p, t, c in (("fp32", 1, 40.0), ("fp32", 2, 30.0), ("bf16", 1, 30.0), ("bf16", 2, 10.0))]
+    return updates, loop
 
 
 def test_train_goals_say_met_or_missed():
-    from muscoord.benchmarks import format_train_goals
+    from muscoord.bench import machine
+    from muscoord.bench.tables import format_train_goals
 
-    updates = [{"K": 5, "precision": p, "threads": t, "vs_sb3": v}
-               for p, t, v in (("fp32", 1, 1.5), ("fp32", 2, 1.9), ("bf16", 1, 3.2), ("bf16", 2, 2.9))]
-    loop = [{"K": 5, "precision": p, "threads": t, "cores": 2, "core_ms": c}
-            for p, t, c in (("fp32", 1, 9.0), ("fp32", 2, 8.5), ("bf16", 1, 7.9), ("bf16", 2, 6.0))]
-    assert format_train_goals({"packed_updates": updates, "packed_loop": loop}, steal=0.05).splitlines() == [
-        "goal: packed 5 learners, updates/s per learner vs SB3 >= 3x (fp32, 2 torch threads): 1.90x (missed)",
-        "goal: packed 5 learners, updates/s per learner vs SB3 >= 3x (bf16, 1 torch thread): 3.20x (met)",
-        "goal: packed 5 learners, core-ms per learner-frame at 5 Hz <= 8 (fp32, 2 torch threads, 2 cores): 8.50 (missed)",
-        "goal: packed 5 learners, core-ms per learner-frame at 5 Hz <= 8 (bf16, 2 torch threads, 2 cores): 6.00 (met)",
+    updates, loop = _goal_rows()
+    # limits: GFLOP / (peak per core) x 1000 + env core-ms; per core: fp32 50, bf16 100 GFLOP/s
+    fp32 = machine.SAC_UPDATE_GFLOP / 50.0 * 1e3 + 1.0
+    bf16 = machine.SAC_UPDATE_GFLOP / 100.0 * 1e3 + 1.0
+    result = {"packed_updates": updates, "packed_loop": loop, "cpu": NATIVE, "peaks": PEAKS}
+    assert format_train_goals(result, steal=0.05).splitlines() == [
+        "goal: packed 5 learners fp32: learner-updates vs SB3 >= 3x (2 torch threads): 1.90x (missed)",
+        f"goal: packed 5 learners fp32: core-ms per learner-frame at 5 Hz <= 1.6x its limit (2 torch threads, 2 cores): "
+        f"30.00 vs {fp32:.2f}, {30 / fp32:.2f}x (missed)",
+        "goal: packed 5 learners bf16: learner-updates vs SB3 >= 5x (1 torch thread): 5.20x (met)",
+        f"goal: packed 5 learners bf16: core-ms per learner-frame at 5 Hz <= 2x its limit (2 torch threads, 2 cores): "
+        f"10.00 vs {bf16:.2f}, {10 / bf16:.2f}x (met)",
         "the host was busy (5.0% CPU steal): every figure reads slow, the ratios less so",
     ]
-    loaded = format_train_goals({"packed_updates": updates, "packed_loop": loop}, steal=0.0, load=6.5, cores=2)
+    loaded = format_train_goals(result, steal=0.0, load=6.5, cores=2)
     assert loaded.splitlines()[-1].startswith("other processes shared the CPUs (load average 6.5 on 2 cores")
-    assert "shared" not in format_train_goals({"packed_updates": updates}, steal=0.0, load=1.5, cores=2)
+    assert "shared" not in format_train_goals({"packed_updates": updates, "cpu": NATIVE}, steal=0.0, load=1.5, cores=2)
+    no_peaks = format_train_goals({"packed_updates": updates, "packed_loop": loop, "cpu": NATIVE})
+    assert "its limit: skipped, no matmul peak measured (missed)" in no_peaks
+
+
+def test_train_goals_skip_bf16_without_native_bf16(monkeypatch):
+    """bf16 goals only on a CPU with avx512_bf16 or amx_bf16 (cpu_info's flags, faked here)."""
+    from muscoord.bench import machine
+    from muscoord.bench.tables import format_train_goals
+
+    updates, loop = _goal_rows()
+    monkeypatch.setattr(machine, "cpu_info", lambda: EMULATED)
+    lines = format_train_goals({"packed_updates": updates, "packed_loop": loop, "peaks": PEAKS}).splitlines()
+    assert [line.split(":")[1] for line in lines[:2]] == [" packed 5 learners fp32"] * 2
+    assert lines[2:] == ["bf16 goals skipped: no native bf16 on this CPU (neither avx512_bf16 nor amx_bf16; "
+                         "its bf16 matmuls are emulated)"]
+    monkeypatch.setattr(machine, "cpu_info", lambda: {**EMULATED, "flags": dict.fromkeys(EMULATED["flags"]),
+                                                     "native_bf16": None})
+    assert "native bf16 is not known" in format_train_goals({"packed_updates": updates, "packed_loop": loop})
+    monkeypatch.setattr(machine, "cpu_info", lambda: NATIVE)
+    assert len(format_train_goals({"packed_updates": updates, "packed_loop": loop, "peaks": PEAKS}).splitlines()) == 4
 
 
 def test_bench_train_prints_its_tables_and_ends_with_the_goal_lines(monkeypatch, capsys):
-    """`python -m runners.bench train`, its benchmarks shrunk to tiny sizes."""
+    """`python -m runners.bench train`, its benchmarks shrunk to tiny sizes: the CPU and matmul
+    peaks first, then the tables, the goal lines last (then at most the busy-machine notes)."""
     import runners.bench
-    from muscoord import benchmarks
+    from muscoord.bench import learners, machine
 
-    def tiny_train_benchmark(repeats):
+    def tiny_train_benchmark(repeats, precisions=learners.PACKED_PRECISIONS):
         tiny = dict(hidden=[16, 16], batch_size=16)
-        return {"updates": benchmarks.update_benchmark(threads=(1,), updates=2, repeats=1, fill=64),
-                "frames": benchmarks.frames_benchmark(frames=4, repeats=1, warmup=4, frames_per_batch=2),
-                "packed_updates": benchmarks.packed_update_benchmark(threads=(1,), updates=2, repeats=repeats,
-                                                                     fill=64, **tiny),
-                "packed_loop": benchmarks.packed_loop_benchmark(threads=(1,), frames=2, repeats=repeats, warmup=4,
-                                                                **tiny)}
+        return {"updates": learners.update_benchmark(threads=(1,), updates=2, repeats=1, fill=64),
+                "packed_updates": learners.packed_update_benchmark(threads=(1,), updates=2, repeats=repeats,
+                                                                   fill=64, precisions=precisions, **tiny),
+                "packed_loop": learners.packed_loop_benchmark(threads=(1,), frames=2, repeats=repeats, warmup=4,
+                                                              precisions=precisions, **tiny)}
 
     monkeypatch.setattr(runners.bench, "train_benchmark", tiny_train_benchmark)
+    monkeypatch.setattr(runners.bench, "cpu_info", lambda: NATIVE)
+    monkeypatch.setattr(runners.bench, "matmul_peaks",
+                        lambda seconds: machine.matmul_peaks(threads=(1,), size=64, seconds=0.04, rounds=1))
     runners.bench.main(["train", "--repeats", "1"])
     out = capsys.readouterr().out
-    assert "SAC gradient updates/s" in out and "Packed SAC" in out and "Packed training loop" in out
     lines = out.rstrip().splitlines()
+    assert lines[1].startswith("cpu: test CPU (") and lines[2].startswith("matmul peak (")
+    assert lines[3].startswith("SAC update: 0.576 GFLOP")
+    assert "SAC gradient updates/s" in out and "Packed SAC" in out and "Packed training loop" in out
     goals = [line for line in lines if line.startswith("goal: ")]
     assert len(goals) == 4 and all(line.endswith(("(met)", "(missed)")) for line in goals)
     first = lines.index(goals[0])  # the goal lines come last, then at most the busy-machine notes
     assert lines[first:first + 4] == goals and all("busy" in x or "shared" in x for x in lines[first + 4:])
+
+
+def test_bench_train_skips_bf16_cells_without_native_bf16(monkeypatch, capsys):
+    """On a CPU whose bf16 matmuls are emulated the bf16 cells are left out (said, with the
+    measured peaks), unless --bf16 asks for them."""
+    import runners.bench
+    from muscoord.bench import machine
+
+    asked = []
+    monkeypatch.setattr(runners.bench, "train_benchmark", lambda repeats, precisions: asked.append(precisions) or {
+        "updates": [], "packed_updates": [], "packed_loop": []})
+    monkeypatch.setattr(runners.bench, "format_train_table", lambda result: "")
+    monkeypatch.setattr(runners.bench, "format_train_goals", lambda *a, **k: "")
+    no_bf16 = {"model": "test CPU", "flags": {"avx512f": False, "avx512_bf16": False, "amx_bf16": False},
+               "native_bf16": False}
+    monkeypatch.setattr(runners.bench, "cpu_info", lambda: no_bf16)
+    monkeypatch.setattr(runners.bench, "matmul_peaks", lambda seconds: {"fp32": {1: 30.0, 2: 55.0},
+                                                                        "bf16": {1: 2.0, 2: 3.5}})
+    runners.bench.main(["train", "--repeats", "1"])
+    runners.bench.main(["train", "--repeats", "1", "--bf16"])
+    assert asked == [("fp32",), ("fp32", "bf16")]
+    assert "bf16 cells skipped: no native bf16 on this CPU" in capsys.readouterr().out
+    assert machine.NATIVE_BF16_FLAGS == ("avx512_bf16", "amx_bf16")

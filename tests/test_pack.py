@@ -20,7 +20,8 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from muscoord import packing, policies, train
+from muscoord import packing, policies
+from muscoord import train as entry
 from muscoord.learners import packed
 from muscoord.config import ConfigError
 from muscoord.mirror import mirror_indices
@@ -51,7 +52,7 @@ def one_thread():
 
 def train(folder: Path, seeds, *overrides):
     """run_pack of `seeds` with member folders folder/seed<s>."""
-    return train.run(cfg_of(*PACK, *overrides), [folder / f"seed{s}" for s in seeds], seeds)
+    return entry.run(cfg_of(*PACK, *overrides), [folder / f"seed{s}" for s in seeds], seeds)
 
 
 def rows(run_dir: Path) -> list[dict]:
@@ -290,7 +291,7 @@ def test_a_checkpoint_of_the_old_solo_loop_is_refused_by_name(tmp_path):
     with pytest.raises(ConfigError, match="seed2 holds a checkpoint .frame 100. of the old TorchRL Collector loop"):
         train(tmp_path, [1, 2])
     with pytest.raises(ConfigError, match="seed2 holds a checkpoint .frame 100. of the old TorchRL Collector loop"):
-        train.run_one(packing.member_config(cfg_of(*PACK), 2), solo)  # a solo run (a pack of one) too
+        entry.run_one(packing.member_config(cfg_of(*PACK), 2), solo)  # a solo run (a pack of one) too
     assert not (tmp_path / "seed1").exists()
     assert {k: v for k, v in snapshot(solo).items() if k not in ("run.lock", "train.log")} == before
 
@@ -307,7 +308,7 @@ def test_a_member_folder_in_use_refuses_the_pack(tmp_path):
                                          ([1, 2.5], ["2.5"])])
 def test_bad_seeds_are_refused_before_any_folder(tmp_path, seeds, words):
     with pytest.raises(ConfigError) as err:
-        train.run(cfg_of(*PACK), [tmp_path / f"m{i}" for i in range(len(seeds))], seeds)
+        entry.run(cfg_of(*PACK), [tmp_path / f"m{i}" for i in range(len(seeds))], seeds)
     for word in words:
         assert word in str(err.value)
     assert list(tmp_path.iterdir()) == []
@@ -329,16 +330,16 @@ def test_command_line_seeds_and_folders():
 
 def test_bad_pack_arguments_are_refused(tmp_path):
     with pytest.raises(ConfigError, match="2 seeds .* 1 run folders"):
-        train.run(cfg_of(*PACK), [tmp_path / "a"], [1, 2])
+        entry.run(cfg_of(*PACK), [tmp_path / "a"], [1, 2])
     with pytest.raises(ConfigError, match="repeat a folder"):
-        train.run(cfg_of(*PACK), [tmp_path / "a", tmp_path / "a"], [1, 2])
+        entry.run(cfg_of(*PACK), [tmp_path / "a", tmp_path / "a"], [1, 2])
     with pytest.raises(ConfigError, match="num_envs=2"):
-        train.run(cfg_of(*PACK, "num_envs=2"), [tmp_path / "a"], [1])
+        entry.run(cfg_of(*PACK, "num_envs=2"), [tmp_path / "a"], [1])
     with pytest.raises(ConfigError, match="algo=sb3_sac trains one seed per process"):
         sb3 = [o for o in PACK if not o.startswith("algo.num_threads")]
-        train.run(cfg_of(*sb3, "algo=sb3_sac"), [tmp_path / "a"], [1])
+        entry.run(cfg_of(*sb3, "algo=sb3_sac"), [tmp_path / "a"], [1])
     with pytest.raises(ConfigError, match="eval.episodes"):
-        train.run(cfg_of(*PACK, "eval.episodes=0"), [tmp_path / "a"], [1])
+        entry.run(cfg_of(*PACK, "eval.episodes=0"), [tmp_path / "a"], [1])
     assert list(tmp_path.iterdir()) == []
 
 
@@ -424,7 +425,7 @@ def test_kill_9_and_resume_of_a_pack(tmp_path):
     assert (tmp_path / "seed1" / "checkpoint.pt").exists(), "no checkpoint before the kill"
     assert not (tmp_path / "seed0" / "results.json").exists(), "killed too late to test resume"
     before = {s: read_frames(tmp_path / f"seed{s}" / "metrics.csv") for s in (0, 1)}
-    train.run(cfg_of(*overrides), [tmp_path / "seed0", tmp_path / "seed1"], [0, 1])
+    entry.run(cfg_of(*overrides), [tmp_path / "seed0", tmp_path / "seed1"], [0, 1])
     for seed in (0, 1):
         run = tmp_path / f"seed{seed}"
         frames = read_frames(run / "metrics.csv")

@@ -253,7 +253,7 @@ def test_a_config_rejected_after_the_checks_leaves_no_folder(tmp_path, monkeypat
     def no_env(*args, **kwargs):
         raise ConfigError("no such body")
 
-    from muscoord import pack
+    from muscoord.learners import packed as pack
 
     monkeypatch.setattr(pack, "build_env", no_env)
     with pytest.raises(ConfigError, match="no such body"):

@@ -230,7 +230,7 @@ def test_wandb_logger_runs_offline(tmp_path):
 def test_evaluation_counts_unstable_episodes(monkeypatch):
     # env 0's simulation reports a blow-up at its third control step: that episode ends,
     # counts as a fall and as unstable; env 1's does not
-    from muscoord.benchmarks import _standing_action
+    from muscoord.bench.env import _standing_action
     from muscoord.evaluation import evaluate
 
     env = make_env("monoped", "mc", "nominal", freq=20, num_envs=2, seed=0, terrain="flat")

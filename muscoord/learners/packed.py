@@ -370,8 +370,8 @@ def train(folders: list[RunFolder], device, cleanup, stop: StopSignals, on_accep
     return {m.seed: m.results for m in pack.members}
 
 
-def check(cfg: DictConfig, seeds: list[int]) -> None:
-    """Any pack of seeds trains here."""
+def check(cfg: DictConfig, seeds: list[int] | None) -> None:
+    """Any pack of seeds (None: the solo run of cfg.seed) trains here."""
 
 
 def member_policy(algo, state: dict, device="cpu"):

@@ -74,9 +74,9 @@ def require_sb3():
     return stable_baselines3
 
 
-def check(cfg: DictConfig, seeds: list[int]) -> None:
-    """One seed, one env: SB3's SAC trains one seed per process."""
-    if len(seeds) > 1 or cfg.get("seeds", None) is not None:
+def check(cfg: DictConfig, seeds: list[int] | None) -> None:
+    """One seed (cfg.seed: `seeds` None), one env: SB3's SAC trains one seed per process."""
+    if seeds is not None or cfg.get("seeds", None) is not None:
         raise ConfigError("algo=sb3_sac trains one seed per process (stable-baselines3's SAC); packs are for "
                           "algo=sac: drop seeds=[...] and give seed=N")
     if int(cfg.num_envs) != 1:
