@@ -8,6 +8,7 @@ defaults:
   - algo: sac
   - logger: wandb
   - _self_
+  - cell: null              # cell=3hz_substituted: freq and obs (some also the controller) of one grid cell
   - experiment: null        # experiment=monoped_grid | biped_grid | smoke_grid (multiruns)
   - override hydra/job_logging: console   # no log file from Hydra: runners.train writes train.log
 
@@ -31,6 +32,9 @@ eval:
   final_episodes: 100       # episodes of the final evaluation (SPEC §8)
   final_stochastic: true    # also evaluate the stochastic policy on the same terrains (noise robustness)
   seed_offset: 1000000      # eval terrain seeds: offset + 4 seed + 0..3 (muscoord.evaluation.eval_seeds); seeds stay below it
+  at_frames: null           # budgets of a full evaluation (the final one's terrains, final_episodes, deterministic and
+                            # stochastic) into results_at/<frames>.json, e.g. [25000,50000,100000]; null: [total_frames].
+                            # total_frames always has one (it is results.json too); a budget above it waits for an extension
 
 checkpoint:
   interval: 5000            # frames between atomic checkpoints

@@ -35,7 +35,9 @@ from muscoord.evaluation import evaluate, scalars, write_episodes
 from muscoord.loggers import close_logger, make_logger
 from muscoord.metrics import MetricsFile
 from muscoord.provenance import provenance
-from muscoord.rundir import CHECKPOINT, EPISODES, METRICS, RESULTS, RunFolder, write_json_atomic
+from muscoord.checks import budgets
+from muscoord.rundir import (CHECKPOINT, EPISODES, METRICS, RESULTS, RESULTS_AT, RunFolder,
+                              set_aside_for_extension, write_json_atomic)
 
 LOSS_COLUMNS = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")
 EVAL_COLUMNS = {"eval_return": "return_mean", "eval_normalized_return": "normalized_return_mean",
@@ -125,6 +127,7 @@ class RunRecord:
     state: str = TRAINING
     reason: str = ""  # why it failed
     results: dict | None = None
+    budgets: tuple = ()  # frames of its full evaluations (checks.budgets)
 
     @classmethod
     def open(cls, folder: RunFolder, terms, bound: float, resumed: tuple | None, cleanup,
@@ -134,6 +137,9 @@ class RunRecord:
         record = cls(folder=folder, metrics=MetricsFile(folder.run_dir / METRICS, metric_columns(terms)), bound=bound,
                      loss_mean=loss_mean)
         remove_stale_temps(folder.run_dir)  # this process holds the folder's lock
+        folder.write_or_stop(lambda: set_aside_for_extension(folder), "results.json not set aside: ",
+                             path=folder.run_dir / RESULTS)
+        record.budgets = tuple(budgets(folder.cfg))
         wall = 0.0
         if resumed is not None:
             frames, wall, used = resumed
@@ -214,6 +220,25 @@ class RunRecord:
                 if key != "frames":
                     self.logger.log_scalar(key, value, step=self.frames)
 
+    def budget_due(self) -> bool:
+        """Whether this frame is a budget of eval.at_frames below total_frames (total_frames's is `finish`)."""
+        return self.frames in self.budgets and self.frames < int(self.cfg.total_frames)
+
+    def evaluate_budget(self, policy, eval_env, final_seed: int, results: dict, *, label: str = "",
+                        rng_seed: int | None = None) -> None:
+        """The full evaluation at this budget into results_at/<frames>.*: training goes on unmoved."""
+        results = {**results, "total_frames": self.frames}
+        evaluated = full_evaluation(self.folder, policy, eval_env, final_seed, results, start=self.start,
+                                    rng_seed=rng_seed)
+        write_budget(self.folder, self.frames, evaluated, self.last_ckpt_frames)
+        r = evaluated[0]
+        if self.logger is not None:
+            for key in ("success_rate", "normalized_return_mean"):
+                self.logger.log_scalar(f"budget/{key}", r[key], step=self.frames)
+        self.log.info("budget %d%s: success %.0f%%, normalized return %.3f ± %.3f over %d episodes "
+                      "(%s/%d.json)", self.frames, label, 100 * r["success_rate"], r["normalized_return_mean"],
+                      r["normalized_return_std"], r["episodes"], RESULTS_AT, self.frames)
+
     def saved(self) -> None:
         """The learner wrote checkpoint.pt at this frame."""
         self.last_ckpt_frames, self.latest_readable = self.frames, True
@@ -228,31 +253,54 @@ class RunRecord:
         return self.results
 
 
-def finish_run(folder: RunFolder, policy, eval_env, final_seed: int, results: dict, *, start: float,
-               last_ckpt_frames, logger, frames: int, label: str = "", rng_seed: int | None = None) -> dict:
-    """The final evaluation (SPEC §8) of `policy` on the run's fresh terrains (`final_seed`),
-    deterministic and, with eval.final_stochastic, sampled; then episodes.csv, results.json
-    (`results`: the run's identity, completed here), the logger's final scalars, the log line.
-    `start`: the run's perf_counter origin; `rng_seed`: the sampled actions draw from torch's
-    generator seeded so (a pack member's own seed), not from the process's."""
-    cfg, run_dir = folder.cfg, folder.run_dir
+def full_evaluation(folder: RunFolder, policy, eval_env, final_seed: int, results: dict, *, start: float,
+                    rng_seed: int | None = None) -> tuple[dict, dict, dict | None]:
+    """(results, deterministic result, stochastic result or None): SPEC §8's evaluation of
+    `policy` on the run's fresh terrains (`final_seed`), eval.final_episodes of them,
+    deterministic and, with eval.final_stochastic, sampled. `results`: the run's identity,
+    completed here. `rng_seed`: the sampled actions draw from torch's generator seeded so,
+    forked, so that training's random streams do not move."""
+    cfg = folder.cfg
 
-    def final_evaluation(deterministic: bool) -> dict:
+    def evaluation(deterministic: bool) -> dict:
         eval_env.set_seed(final_seed)
         with torch.random.fork_rng(enabled=rng_seed is not None):
             if rng_seed is not None:
                 torch.manual_seed(rng_seed)
             return evaluate(policy, eval_env, int(cfg.eval.final_episodes), deterministic=deterministic)
 
-    final = final_evaluation(deterministic=True)
+    final = evaluation(deterministic=True)
     results = {**results, **scalars(final)}
     noisy = None
     if cfg.eval.final_stochastic:  # the same terrains, sampled actions: robustness to action noise
-        noisy = final_evaluation(deterministic=False)
+        noisy = evaluation(deterministic=False)
         for key in ("success_rate", "normalized_return_mean", "normalized_return_std", "forward_speed_mean"):
             results[f"stochastic_{key}"] = noisy[key]
     results["wall_time_s"] = round(time.perf_counter() - start, 2)
-    results["provenance"] = provenance()  # package versions, git revision (of the code that finished the run)
+    results["provenance"] = provenance()  # package versions, git revision (of the code that evaluated)
+    return results, final, noisy
+
+
+def write_budget(folder: RunFolder, frames: int, evaluated: tuple, last_ckpt_frames) -> None:
+    """results_at/<frames>.episodes.csv, then results_at/<frames>.json, of a `full_evaluation`."""
+    results, final, noisy = evaluated
+    folder_at = folder.run_dir / RESULTS_AT
+    kept = f"(checkpoint.pt holds frame {last_ckpt_frames}): "
+    folder.write_or_stop(lambda: folder_at.mkdir(exist_ok=True), f"{RESULTS_AT}/ not made {kept}", path=folder_at)
+    folder.write_or_stop(lambda: write_episodes(final, folder_at / f"{frames}.episodes.csv", noisy),
+                         f"{RESULTS_AT}/{frames}.episodes.csv not written {kept}")
+    folder.write_or_stop(lambda: write_json_atomic(results, folder_at / f"{frames}.json"),
+                         f"{RESULTS_AT}/{frames}.json not written {kept}")
+
+
+def finish_run(folder: RunFolder, policy, eval_env, final_seed: int, results: dict, *, start: float,
+               last_ckpt_frames, logger, frames: int, label: str = "", rng_seed: int | None = None) -> dict:
+    """The final evaluation (`full_evaluation`) at total_frames: results_at/<frames>.*, then
+    episodes.csv, results.json, the logger's final scalars, the log line."""
+    run_dir = folder.run_dir
+    evaluated = full_evaluation(folder, policy, eval_env, final_seed, results, start=start, rng_seed=rng_seed)
+    results, final, noisy = evaluated
+    write_budget(folder, frames, evaluated, last_ckpt_frames)
     folder.write_or_stop(lambda: write_episodes(final, run_dir / EPISODES, noisy),
                          f"{EPISODES} not written (checkpoint.pt holds frame {last_ckpt_frames}): ")  # before results.json
     folder.write_or_stop(lambda: write_json_atomic(results, run_dir / RESULTS),

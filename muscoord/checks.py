@@ -50,6 +50,20 @@ def metrics_interval(cfg: DictConfig) -> int:
     return value
 
 
+def budgets(cfg: DictConfig) -> list[int]:
+    """The frames of a run's full evaluations, ascending: eval.at_frames and total_frames
+    (results.json's); ConfigError for a value that is not a positive whole number."""
+    at = cfg.eval.get("at_frames", None)
+    at = [] if at is None else (OmegaConf.to_container(at) if OmegaConf.is_config(at) else at)
+    if isinstance(at, (int, str)) or not isinstance(at, (list, tuple)):
+        raise ConfigError(f"eval.at_frames must be a list of frame counts, e.g. eval.at_frames=[25000,50000], "
+                          f"got {at!r}")
+    for value in at:
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ConfigError(f"eval.at_frames={at}: {value!r} is not a positive whole number of frames")
+    return sorted({*at, int(cfg.total_frames)})
+
+
 def validate(cfg: DictConfig) -> None:
     """Clear errors for values that would otherwise fail deep inside the run."""
     try:  # a resolver's ConfigError (algo.gamma's discount, e.g. algo.c_nu=30 at 20 Hz, freq=0) surfaces here
@@ -71,6 +85,7 @@ def validate(cfg: DictConfig) -> None:
             f"algo.warmup_frames={cfg.algo.warmup_frames}: nothing would be learnt"
         )
     metrics_interval(cfg)
+    budgets(cfg)
     check_choice("resume", cfg.resume, ("auto", "never"))
     check_choice("algo.precision", str(cfg.algo.get("precision", "fp32")), PRECISIONS)
     for key, default in LEGACY_LEARNER_KEYS.items():

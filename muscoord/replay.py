@@ -88,17 +88,23 @@ class PackedReplay:
                 "generator": self.generators[k].get_state()}
 
     def load_member_state(self, k: int, state: dict) -> None:
-        """Restore a `member_state` into slot k exactly (same samples afterwards)."""
+        """Restore a `member_state` into slot k exactly (same samples afterwards). A state of
+        another capacity (a run extended to a larger total_frames) keeps its rows oldest first
+        (the newest `capacity` of them when it held more), as a buffer of this capacity that had
+        taken the same rows would hold them."""
         if state["seed"] != self.seeds[k]:
             raise ValueError(f"PackedReplay.load_member_state: state of seed {state['seed']} into member {k}, "
                              f"which is seed {self.seeds[k]}")
+        s, cursor, fields = int(state["size"]), int(state["cursor"]), state["fields"]
         if state["capacity"] != self.capacity:
-            raise ValueError(f"PackedReplay.load_member_state: state of capacity {state['capacity']}, "
-                             f"this buffer holds {self.capacity}")
-        s = int(state["size"])
+            if s == int(state["capacity"]):  # full: its ring starts at the cursor
+                fields = {name: torch.cat([f[cursor:], f[:cursor]]) for name, f in fields.items()}
+            keep = min(s, self.capacity)
+            fields = {name: f[s - keep:] for name, f in fields.items()}
+            s, cursor = keep, keep % self.capacity
         for name, store in self.storage.items():
-            store[k, :s] = state["fields"][name].to(self.device)
-        self.cursor[k], self.size[k] = int(state["cursor"]), s
+            store[k, :s] = fields[name].to(self.device)
+        self.cursor[k], self.size[k] = cursor, s
         self.generators[k].set_state(state["generator"])
 
     def __len__(self) -> int:

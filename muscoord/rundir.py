@@ -6,7 +6,9 @@ A run folder (one seed's run; a pack member's is the same) holds:
     metrics.csv         a row every metrics_interval frames (muscoord.bookkeeping)
     checkpoint.pt       atomic; checkpoint.prev.pt the one before it (muscoord.checkpoint)
     episodes.csv        the final evaluation per episode, written just before results.json
-    results.json        the final evaluation: present means the run is complete
+    results.json        the final evaluation: present means the run is complete at its total_frames
+    results_at/         <frames>.json and <frames>.episodes.csv: the same full evaluation at every budget of
+                        eval.at_frames and at total_frames (kept when a run is extended to a larger budget)
     train.log           this run's log lines only
     run.lock            held by the live process training it (muscoord.runlock)
 
@@ -35,13 +37,14 @@ from typing import Callable
 
 from omegaconf import DictConfig, OmegaConf
 
-from muscoord.checkpoint import CheckpointError, write_atomic, write_error
+from muscoord.checkpoint import CheckpointError, load_checkpoint, write_atomic, write_error
 from muscoord.config import ConfigError
 from muscoord.evaluation import EPISODES_FILE
 from muscoord.provenance import provenance
 from muscoord.runlock import LOCK, RunLock, not_writable
 
 CONFIG, CHECKPOINT, METRICS, RESULTS, TRAIN_LOG = "config.yaml", "checkpoint.pt", "metrics.csv", "results.json", "train.log"
+RESULTS_AT = "results_at"  # <frames>.json, <frames>.episodes.csv
 EPISODES = EPISODES_FILE
 # Every run logs as a member of a pack (a solo run is a pack of one): the pack's own lines under
 # RUN_LOG, member s's under RUN_LOG.seed<s>.
@@ -56,7 +59,9 @@ RESUMABLE_KEYS = ("resume", "progress", "device", "logger", "eval.final_episodes
                   # package versions and git revision of the code (muscoord.provenance): recorded, not compared
                   "provenance",
                   # how often metrics.csv gets a row, and the pack a run trained in: not what it learns
-                  "metrics_interval", "seeds")
+                  "metrics_interval", "seeds",
+                  # the budget: a run goes on to a larger one (an extension), its evaluations at others
+                  "total_frames", "eval.at_frames")
 
 
 class TrainingError(RuntimeError):
@@ -110,16 +115,62 @@ def finished_run(cfg: DictConfig, run_dir: Path) -> dict | None:
             f"{run_dir} holds a run with a different config; refusing to resume it. "
             f"Differences (saved -> now): {'; '.join(diff)}. Use another hydra.run.dir."
         )
+    total = int(cfg.total_frames)
     results_path = run_dir / RESULTS
     if results_path.exists():
         try:
             results = json.loads(results_path.read_text())
-        except (OSError, ValueError) as err:
+            done = int(results["total_frames"])
+        except (OSError, ValueError, KeyError, TypeError) as err:
             raise ConfigError(f"{results_path} cannot be read ({err}); remove it to run the final "
                               f"evaluation again from the last checkpoint") from None
-        log.info("%s is complete (results.json present): nothing to do", run_dir)
-        return results
+        if done == total:
+            log.info("%s is complete (results.json present): nothing to do", run_dir)
+            return results
+        if done > total:
+            raise lower_budget(run_dir, total, done, RESULTS)
+        return None  # an extension: it goes on from its final checkpoint
+    if total < int(saved.get("total_frames", total)):  # a smaller budget than planned: not below what is done
+        done = frames_done(run_dir)
+        if done is not None and done > total:
+            raise lower_budget(run_dir, total, done, CHECKPOINT)
     return None
+
+
+def lower_budget(run_dir: Path, total: int, done: int, where: str) -> ConfigError:
+    return ConfigError(f"total_frames={total} is below the {done} frames {run_dir} has trained ({where}); a run "
+                       f"cannot shrink: give total_frames>={done} (its evaluations at smaller budgets are in "
+                       f"{RESULTS_AT}/, see eval.at_frames) or another hydra.run.dir")
+
+
+def frames_done(run_dir: Path) -> int | None:
+    """The frame of the folder's newest readable checkpoint (None without one); read-only."""
+    try:
+        loaded = load_checkpoint(run_dir / CHECKPOINT, ("frames",), map_location="cpu")
+    except CheckpointError:
+        return None
+    return None if loaded is None else int(loaded[0]["frames"])
+
+
+def set_aside_for_extension(folder: "RunFolder") -> None:
+    """A complete run going on to a larger total_frames: its results.json (kept, with its
+    episodes.csv, as results_at/<frames>.*) leaves, so the folder does not read complete
+    while it trains."""
+    run_dir, path = folder.run_dir, folder.run_dir / RESULTS
+    if not path.exists():
+        return
+    done = int(json.loads(path.read_text())["total_frames"])
+    kept = run_dir / RESULTS_AT / f"{done}.json"
+    (run_dir / RESULTS_AT).mkdir(exist_ok=True)
+    if not kept.exists():  # a run of an older muscoord, without results_at/
+        os.replace(path, kept)
+        if (run_dir / EPISODES).exists():
+            os.replace(run_dir / EPISODES, run_dir / RESULTS_AT / f"{done}.episodes.csv")
+    else:
+        path.unlink()
+        (run_dir / EPISODES).unlink(missing_ok=True)
+    folder.log.info("extending %s from %d to %d frames (%s kept as %s)", run_dir, done, int(folder.cfg.total_frames),
+                    RESULTS, kept.relative_to(run_dir))
 
 
 def remove_if_empty(run_dir: Path) -> None:

@@ -287,8 +287,19 @@ def test_replay_member_state_round_trip_is_exact():
         other.extend({name: torch.stack([member_rows(1, start, 20)[name], rows[name]]) for name in FIELDS})
     assert solo.cursor == [25] and other.cursor[1] == 25 and torch.equal(solo.storage["action"][0],
                                                                              other.storage["action"][1])
-    with pytest.raises(ValueError, match="capacity 40, this buffer holds 30"):
-        PackedReplay(30, seeds=[3], fields=FIELDS).load_member_state(0, state)
+    # another capacity (a run extended to a larger budget): the rows oldest first, the same samples
+    solo_state, grown = solo.member_state(0), PackedReplay(60, seeds=[3], fields=FIELDS)  # solo: a full ring
+    grown.load_member_state(0, solo_state)
+    oldest_first = torch.cat([solo.storage["action"][0, 25:], solo.storage["action"][0, :25]])
+    assert grown.size == [40] and grown.cursor == [40] and torch.equal(grown.storage["action"][0, :40], oldest_first)
+    small = PackedReplay(25, seeds=[3], fields=FIELDS)
+    small.load_member_state(0, solo_state)  # the newest 25 of its 40 rows
+    assert small.size == [25] and small.cursor == [0] and torch.equal(small.storage["action"][0], oldest_first[15:])
+    part = PackedReplay(40, seeds=[3], fields=FIELDS)
+    extend(part, 0, 25)
+    bigger = PackedReplay(60, seeds=[3], fields=FIELDS)
+    bigger.load_member_state(0, part.member_state(0))  # not full: the same rows where they were, the same samples
+    assert torch.equal(bigger.sample(8)["action"], part.sample(8)["action"])
     with pytest.raises(ValueError, match="member 0 .seed 3. has no rows yet"):
         PackedReplay(30, seeds=[3], fields=FIELDS).sample(4)
 

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import torch
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict
 from torchrl.envs import RewardSum
 
 from muscoord.bookkeeping import TRAINING, RunRecord, progress_bar
@@ -76,6 +77,7 @@ class Pack:
     bound: float  # U, the return of a perfect episode
     body_mass: float
     terms: list[str]
+    td: object = None  # the K envs' root tensordict between steps (what the next step acts on)
 
     def training(self) -> list[bool]:
         return [m.state == TRAINING and m.frames < int(m.cfg.total_frames) for m in self.members]
@@ -162,7 +164,7 @@ def loop(pack: Pack, stop: StopSignals) -> None:
     block = int(cfg.frames_per_batch)  # env steps, then as many updates (x utd_ratio)
     updates = max(1, int(round(float(cfg.algo.utd_ratio) * block)))
     warmup, batch_size = int(cfg.algo.warmup_frames), int(cfg.algo.batch_size)
-    td = pack.env.reset()
+    td = pack.td
     with _progress_bar(pack) as bar:
         while any(pack.training()):
             stepped = [False] * len(pack.members)
@@ -170,7 +172,7 @@ def loop(pack: Pack, stop: StopSignals) -> None:
                 stepping = pack.training()
                 if not any(stepping):
                     break
-                td = step(pack, td, stepping)
+                td = pack.td = step(pack, td, stepping)
                 stepped = [a or b for a, b in zip(stepped, stepping)]
                 bar.update(sum(stepping))
             for _ in range(updates):
@@ -196,6 +198,9 @@ def after_step(pack: Pack, m: Member, stop: StopSignals) -> None:
     m.write_row(periodic_evaluation(pack, m) if due.evaluate else None)
     if due.checkpoint:
         save_member(pack, m)
+    if m.budget_due():  # a full evaluation at this budget (eval.at_frames), into results_at/
+        m.evaluate_budget(pack.sac.member_policy(m.index), pack.eval_env,
+                          eval_seeds(m.seed, int(m.cfg.eval.seed_offset)).final, _identity(pack, m), rng_seed=m.seed)
     if m.frames >= int(m.cfg.total_frames):
         finish_member(pack, m)
 
@@ -216,6 +221,7 @@ def save_member(pack: Pack, m: Member) -> None:
         "wall_time_s": m.wall,
         "packed_sac": pack.sac.member_state(m.index),
         "train_episodes": int(pack.env.base_env._episode[m.index]),
+        "env": env_state(pack, m.index),
         "config": OmegaConf.to_container(m.cfg, resolve=True),
     }
     if m.cfg.checkpoint.replay_buffer:
@@ -226,11 +232,36 @@ def save_member(pack: Pack, m: Member) -> None:
     m.saved()
 
 
+def _identity(pack: Pack, m: Member) -> dict:
+    return {**identity(m.cfg), "body_mass_kg": round(pack.body_mass, 4)}
+
+
 def finish_member(pack: Pack, m: Member) -> None:
     """The final evaluation on member m's fresh terrains into episodes.csv and results.json."""
-    results = {**identity(m.cfg), "body_mass_kg": round(pack.body_mass, 4)}
     m.finish(pack.sac.member_policy(m.index), pack.eval_env, eval_seeds(m.seed, int(m.cfg.eval.seed_offset)).final,
-             results, rng_seed=m.seed)
+             _identity(pack, m), rng_seed=m.seed)
+
+
+def env_state(pack: Pack, k: int) -> dict:
+    """What env k needs to go on exactly from here: MuJoCo's state, its episode's terrain,
+    step and episode counters, the biped's foot order, and its row of the root tensordict
+    (observation, the condition's previous state and last action, episode sums)."""
+    base = pack.env.base_env
+    return {"physics": base.batch.state[k].copy(), "hfield": base.models[k].hfield_data.copy(),
+            "steps": int(base._steps[k]), "episode": int(base._episode[k]), "foot_order": float(base._foot_order[k]),
+            "root": pack.td[k].clone().cpu().to_dict()}
+
+
+def restore_env_state(pack: Pack, k: int, state: dict) -> None:
+    """Env k (and its row of pack.td) as `env_state` saved it."""
+    base = pack.env.base_env
+    base.batch.state[k] = state["physics"]
+    base.models[k].hfield_data[:] = state["hfield"]
+    base._steps[k], base._episode[k], base._foot_order[k] = state["steps"], state["episode"], state["foot_order"]
+    row = pack.td[k]
+    for key, value in TensorDict(state["root"], []).items(include_nested=True, leaves_only=True):
+        if key in row.keys(include_nested=True):  # what the next step reads (its action is drawn anew)
+            row.set_(key, value.to(row.get(key).device))
 
 
 def stop_all(pack: Pack, stop: StopSignals) -> None:
@@ -362,6 +393,10 @@ def train(folders: list[RunFolder], device, cleanup, stop: StopSignals, on_accep
             m.log.info("training seed %d from frame %d", m.seed, m.frames)
         else:
             m.log.info("training in a pack of seeds %s (member %d), from frame %d", seeds, m.index, m.frames)
+    pack.td = env.reset()
+    for m, loaded in zip(pack.members, checkpoints):
+        if loaded is not None and "env" in loaded[0]:  # mid-episode, exactly where it stopped
+            restore_env_state(pack, m.index, loaded[0]["env"])
     for m in pack.members:
         if m.frames >= int(m.cfg.total_frames):  # stopped in its final evaluation: only that is left
             with working_for(m.folder):

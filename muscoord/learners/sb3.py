@@ -194,7 +194,7 @@ def train(folders: list[RunFolder], device, cleanup, stop: StopSignals, on_accep
             raise ConfigError(f"{used} is not a checkpoint of algo=sb3_sac; use another hydra.run.dir")
         model = load_model(state, device, env=venv)
         if "replay" in state:
-            model.replay_buffer = pickle.loads(state["replay"])
+            model.replay_buffer = grown(pickle.loads(state["replay"]), capacity)
         model._last_obs = None  # saved in SB3's zip: learn() would step on without a reset
         venv._reset_seeds()  # SAC.load seeded it again (seed=cfg.seed): its reset would restart at episode 0
         set_rng_state(state["rng"], folder.log)
@@ -205,7 +205,8 @@ def train(folders: list[RunFolder], device, cleanup, stop: StopSignals, on_accep
     bound = upper_bound(legged.control_hz, float(cfg.task.episode_seconds), float(cfg.task.target_velocity))
     record = RunRecord.open(folder, list(legged.term_names), bound, resumed, cleanup, loss_mean=numpy_mean)
     periodic_seed, final_seed = eval_seeds(seed, int(cfg.eval.seed_offset))[:2]
-    run = _Steps(record, model, gym_env, eval_env, periodic_seed, stop)
+    identity_of_run = {**identity(cfg), "algo": NAME, "body_mass_kg": round(float(legged.body.model.body_mass.sum()), 4)}
+    run = _Steps(record, model, gym_env, eval_env, periodic_seed, stop, final_seed, identity_of_run)
     if record.frames < total:
         model.learn(total - record.frames, callback=run.callback(), log_interval=None,
                     reset_num_timesteps=record.frames == 0)
@@ -217,17 +218,37 @@ def train(folders: list[RunFolder], device, cleanup, stop: StopSignals, on_accep
                f"{record.last_ckpt_frames}; run the same command again to resume from there")
         folder.log.warning(msg)
         raise RunStopped(msg, stop.signum)
-    # --- final evaluation on fresh terrain: the same terrains as a packed run of this seed
-    results = {**identity(cfg), "algo": NAME, "body_mass_kg": round(float(legged.body.model.body_mass.sum()), 4)}
-    return {folder.seed: record.finish(sb3_policy(model), eval_env, final_seed, results, label=" (sb3_sac)")}
+    # --- final evaluation on fresh terrain: the same terrains as a packed run of this seed; its sampled
+    # actions draw from a generator of the run's seed (forked), so an evaluation at a budget leaves SB3's alone
+    return {folder.seed: record.finish(sb3_policy(model), eval_env, final_seed, identity_of_run, label=" (sb3_sac)",
+                                       rng_seed=seed)}
+
+
+def grown(buffer, capacity: int):
+    """SB3's replay buffer with room for `capacity` transitions (a run extended to a larger
+    total_frames), its rows oldest first; the buffer itself when it has room already."""
+    if buffer.buffer_size >= capacity:
+        return buffer
+    size = buffer.buffer_size if buffer.full else buffer.pos
+    for name in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts"):
+        old = getattr(buffer, name, None)
+        if old is None:
+            continue
+        rows = np.concatenate([old[buffer.pos:], old[:buffer.pos]]) if buffer.full else old[:size]
+        new = np.zeros((capacity, *old.shape[1:]), dtype=old.dtype)
+        new[:size] = rows
+        setattr(buffer, name, new)
+    buffer.buffer_size, buffer.pos, buffer.full = capacity, size, False
+    return buffer
 
 
 class _Steps:
     """SB3's step boundaries fed into the run's record: episode sums, losses, the cadence."""
 
-    def __init__(self, record: RunRecord, model, gym_env, eval_env, periodic_seed: int, stop: StopSignals):
+    def __init__(self, record: RunRecord, model, gym_env, eval_env, periodic_seed: int, stop: StopSignals,
+                 final_seed: int, identity: dict):
         self.record, self.model, self.gym_env, self.eval_env = record, model, gym_env, eval_env
-        self.periodic_seed, self.stop = periodic_seed, stop
+        self.periodic_seed, self.stop, self.final_seed, self.identity = periodic_seed, stop, final_seed, identity
         self.terms = list(gym_env.legged.term_names)
         self.episode = {"return": 0.0, **{t: 0.0 for t in self.terms}}
         self.updates = model._n_updates
@@ -279,6 +300,9 @@ class _Steps:
             self.bar.update(frames - self.bar.n)
         if due.checkpoint:
             self.checkpoint()
+        if record.budget_due():  # a full evaluation at this budget (eval.at_frames), into results_at/
+            record.evaluate_budget(sb3_policy(self.model), self.eval_env, self.final_seed, self.identity,
+                                   label=" (sb3_sac)", rng_seed=int(record.cfg.seed))
         if self.stop.requested:
             self.stopping = True  # the next step's callback ends learn()
 
