@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from muscoord.config import ConfigError
+from muscoord.config import CONF_DIR, ConfigError
 from muscoord.grid import grid_jobs, grid_runs, job_folder, job_folders
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -41,9 +41,17 @@ GRIDS = [
                               "task.density": ["1000", "2000", "4500"], "seeds": PACK5}),
     ("mass_sensitivity_smoke", 12, {"controller": ["mc", "mo", "fi300", "fi900"],
                                     "task.density": ["1000", "2000", "4500"], "seeds": ["[0]"]}),
+    ("budget_study", 18, {"controller": ["mc", "mo", "fi300"],
+                          "cell": ["5hz_nominal", "5hz_delayed", "5hz_partial", "5hz_delayed_partial",
+                                   "5hz_substituted", "3hz_substituted"], "seeds": PACK5}),
+    ("budget_study_smoke", 4, {"controller": ["mc", "fi300"], "cell": ["5hz_nominal", "3hz_substituted"],
+                               "seeds": ["[0,1]"]}),
+    ("learner_check", 30, {"algo": ["sac", "sb3_sac"], "cell": ["mc_3hz_nominal", "fi300_3hz_nominal",
+                                                                "mc_5hz_substituted"],
+                           "seed": ["0", "1", "2", "3", "4"]}),
 ]
 RUNS = {"monoped_grid": 600, "biped_grid": 180, "smoke_grid": 8, "mass_sensitivity": 60,
-        "mass_sensitivity_smoke": 12}
+        "mass_sensitivity_smoke": 12, "budget_study": 90, "budget_study_smoke": 8, "learner_check": 30}
 
 
 @pytest.mark.parametrize("experiment,size,axes", GRIDS)
@@ -66,7 +74,8 @@ def test_every_member_runs_in_its_solo_folder(experiment):
     assert [r.folder for r in runs] == job_folders(experiment, solo_jobs(runs))
     for run in runs:
         assert run.folder.name == f"seed{run.seed}"
-        assert run.pack is not None and run.pack.parent == run.folder.parent
+        packed = any(o.startswith("seeds=") for o in run.job)  # the learner check trains one seed per job
+        assert (run.pack is not None) == packed and (not packed or run.pack.parent == run.folder.parent)
 
 
 def test_member_folders_spelled_out():
@@ -239,3 +248,17 @@ def test_packed_smoke_grid_rerun_repeats_nothing(smoke_grid_run):
     after = {p: v for p, v in files_of(sweep).items() if p.name != "multirun.yaml"}
     assert after == before  # no file written, touched or added: every member skipped
     assert (proc.stdout + proc.stderr).count("is complete (results.json present): nothing to do") == 8
+
+
+def test_study_cells_compose_to_their_frequency_condition_and_controller():
+    """conf/cell/: a grid whose cells are no full product (the budget study, the learner check)."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        budget = compose("config", overrides=["experiment=budget_study", "controller=mo", "cell=3hz_substituted"])
+        check = compose("config", overrides=["experiment=learner_check", "cell=mc_5hz_substituted", "algo=sb3_sac"])
+    assert (budget.freq, budget.obs.name, budget.controller.tag, budget.total_frames) == (3, "substituted", "mo", 300000)
+    assert list(budget.eval.at_frames) == [25000, 50000, 100000, 200000, 300000]
+    assert budget.algo.gamma == pytest.approx(1 - 0.5 / 3)
+    assert (check.freq, check.obs.name, check.controller.tag, check.algo.name) == (5, "substituted", "mc", "sb3_sac")
+    assert list(check.eval.at_frames) == [50000, 100000] and check.total_frames == 100000

@@ -142,19 +142,22 @@ def test_the_learners_run_folders_differ():
     assert (sb3.run_name, sb3.run_group) == ("monoped-nominal-3hz-mc-sb3-s2", "monoped-nominal-3hz-mc-sb3")
 
 
-def test_learner_check_lists_20_solo_runs_in_20_folders():
+def test_learner_check_lists_30_solo_runs_in_30_folders():
+    """MC and FI300 at 3 Hz nominal, and MC at 5 Hz substituted (issue 19), x 5 seeds x both learners."""
     from muscoord.grid import grid_jobs, grid_runs
 
     jobs = grid_jobs("learner_check")
     runs = grid_runs("learner_check", jobs)
-    assert len(jobs) == len(runs) == 20 and all(r.pack is None for r in runs)
+    assert len(jobs) == len(runs) == 30 and all(r.pack is None for r in runs)
     assert not any(o.startswith("seeds=") for job in jobs for o in job)
     folders = {str(r.folder) for r in runs}
-    assert len(folders) == 20
+    assert len(folders) == 30
     assert "outputs/learner_check/monoped/nominal/3hz/mc/seed0" in folders
     assert "outputs/learner_check/monoped/nominal/3hz/fi300-sb3/seed4" in folders
-    assert sorted({o for job in jobs for o in job if o.split("=")[0] in ("algo", "controller", "freq", "obs")}) == [
-        "algo=sac", "algo=sb3_sac", "controller=fi300", "controller=mc", "freq=3", "obs=nominal"]
+    assert "outputs/learner_check/monoped/substituted/5hz/mc-sb3/seed4" in folders
+    assert "outputs/learner_check/monoped/substituted/5hz/fi300/seed0" not in folders
+    assert sorted({o for job in jobs for o in job if o.split("=")[0] in ("algo", "cell")}) == [
+        "algo=sac", "algo=sb3_sac", "cell=fi300_3hz_nominal", "cell=mc_3hz_nominal", "cell=mc_5hz_substituted"]
 
 
 SMALL = ["logger=none", "progress=false", "freq=3", "algo.num_threads=1", "algo.hidden=[32,32]", "algo.batch_size=32",

@@ -1,0 +1,5 @@
+# @package _global_
+# One (frequency, condition) cell of the study: 5 Hz, delayed_partial (for grids whose cells are no full product).
+defaults:
+  - override /obs: delayed_partial
+freq: 5

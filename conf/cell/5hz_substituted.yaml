@@ -1,0 +1,5 @@
+# @package _global_
+# One (frequency, condition) cell of the study: 5 Hz, substituted (for grids whose cells are no full product).
+defaults:
+  - override /obs: substituted
+freq: 5
