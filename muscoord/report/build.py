@@ -2,8 +2,10 @@
 
 Files: README.md, runs.csv, tables.md/.tex, success_rate.csv, normalized_return.csv,
 statistics.md/.csv, budget.md/.csv, curves_<task>.png/.pdf, scores.npz, marl_eval.json,
-aggregates.csv, aggregates_<task>.png/.pdf, profiles_<task>.png/.pdf, missing.md, and
-mass_sensitivity.md/.png/.pdf where body mass varies (see README_TEXT). Everything but
+aggregates.csv, aggregates_<task>.png/.pdf, profiles_<task>.png/.pdf, missing.md,
+mass_sensitivity.md/.png/.pdf where body mass varies, and budgets_at.md/.csv/.png/.pdf where
+a finished run has results_at/ evaluations (budgets_at_learners.csv where two learners share
+a cell) (see README_TEXT). Everything but
 runs.csv, missing.md's run list and the mass page uses the main-body runs (body.py).
 Runs of another learner than TorchRL's SAC (algo.name, e.g. sb3_sac) are columns of
 their own everywhere but runs.csv (grid.by_learner: mc@sb3_sac, "MC (SB3)"); runs.csv
@@ -17,7 +19,8 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-from muscoord.report import aggregate_figures, aggregates, body, budget, curves, grid, mass, robust, scores, tables
+from muscoord.report import (aggregate_figures, aggregates, body, budget, budgets_at, curves, grid, mass, robust,
+                             scores, tables)
 from muscoord.report.collect import CrashedFolder, Run, scan
 
 IDENTITY = ["task", "freq", "obs", "controller", "seed", "total_frames", "density", "mass_scale"]
@@ -180,6 +183,7 @@ def learner_lines(runs: list[Run]) -> list[str]:
 
 def readme(runs: list[Run], summary: Summary, dirs, main: list[Run] | None = None,
            unknown: list[CrashedFolder] = ()) -> str:
+    """README.md; the budgets_at rows and section only where budgets_at.md is written (main-body runs)."""
     main = runs if main is None else main
     lines = ["# Report", "", f"Runs collected below: {', '.join(f'`{d}`' for d in dirs)}", "",
              f"**{summary.line()}.**", ""]
@@ -187,6 +191,8 @@ def readme(runs: list[Run], summary: Summary, dirs, main: list[Run] | None = Non
     if notes:
         lines += ["## Bodies", ""] + [f"- {n}" for n in notes] + [""]
     lines += learner_lines(runs)
+    at_frames = budgets_at.readme_lines(main)
+    lines += at_frames
     open_runs = [r for r in runs if not r.finished]
     gaps = grid.missing_cells(main)
     if open_runs or gaps or unknown or grid.warning_lines(runs):
@@ -209,7 +215,11 @@ def readme(runs: list[Run], summary: Summary, dirs, main: list[Run] | None = Non
         lines.append("")
     else:
         lines += ["Every run found is finished and the inferred grid is complete.", ""]
-    return "\n".join(lines) + "\n" + README_TEXT
+    text = README_TEXT
+    if at_frames:
+        row = next(line for line in text.splitlines() if line.startswith("| `budget.md`"))
+        text = text.replace(row, row + "\n" + budgets_at.README_ROW)
+    return "\n".join(lines) + "\n" + text
 
 
 def build_report(dirs: list[str | Path], out: str | Path | None = None) -> Summary:
@@ -234,6 +244,7 @@ def build_report(dirs: list[str | Path], out: str | Path | None = None) -> Summa
     (out / "statistics.md").write_text(robust.markdown(stat_rows))
     (out / "budget.md").write_text(budget.markdown(main))
     budget.write_csv(main, out / "budget.csv")
+    budgets_at.write(main, out)
     for task in grid.tasks(main):  # a corrupt run's frames are out of order: no curve of it
         curves.plot_task([r for r in main if r.task == task and r.corrupt is None], out / f"curves_{task}")
     mass.write(runs, out)

@@ -2,9 +2,11 @@
 
 A run folder (written by `muscoord.training`) holds config.yaml and metrics.csv, and
 results.json once finished (newer runs: episodes.csv beside it, the final evaluation per
-episode; `Run.episodes`). A folder is taken as a run when its config.yaml names
-task.name, controller.tag, obs.name, freq and seed (wandb's and hydra's own
-config.yaml files do not); folders below a run and hidden folders are not searched.
+episode; `Run.episodes`; and results_at/<frames>.json, the same full evaluation at every budget
+of eval.at_frames and at total_frames: `Run.results_at`, {frames: dict}, empty without the folder).
+A folder is taken as a run when its config.yaml names task.name, controller.tag, obs.name,
+freq and seed (wandb's and hydra's own config.yaml files do not); folders below a run and
+hidden folders are not searched.
 A run that crashed at start is found too (status `crashed`): a folder with .hydra/,
 train.log or checkpoint.pt but no run's config.yaml (its identity then comes from
 .hydra/config.yaml; without one it is a `CrashedFolder`, known by its path only), or
@@ -36,6 +38,7 @@ from omegaconf import OmegaConf
 from muscoord.evaluation import EPISODES_FILE, read_episodes
 
 CONFIG, METRICS, RESULTS, LOG = "config.yaml", "metrics.csv", "results.json", "train.log"
+RESULTS_AT = "results_at"  # <frames>.json (and <frames>.episodes.csv): full evaluations at budgets
 CHECKPOINT, HYDRA = "checkpoint.pt", ".hydra"
 STARTED = (HYDRA, LOG, CHECKPOINT)  # what a run leaves before (or without) its config.yaml
 
@@ -77,6 +80,9 @@ class Run:
     episodes: dict | None = None
     episodes_error: str | None = None        # why an episodes.csv present could not be read
     algo: str = "sac"                        # algo.name: the learner (absent in config.yaml: "sac", TorchRL's)
+    # results_at/<frames>.json: {frames: the full evaluation at that budget}; empty without results_at/
+    results_at: dict[int, dict] = field(default_factory=dict)
+    results_at_errors: list[str] = field(default_factory=list)  # results_at/ files that could not be read
 
     @property
     def finished(self) -> bool:
@@ -153,6 +159,35 @@ def _float(text: str | None) -> float | None:
     except (TypeError, ValueError):
         return None
     return value if math.isfinite(value) else None
+
+
+def read_results_at(folder: Path) -> tuple[dict[int, dict], list[str]]:
+    """({frames: dict} of folder/results_at/<frames>.json, sorted by frames; why a file was skipped).
+
+    A file is skipped (and said) when it is not a JSON object or its total_frames is not <frames>;
+    other names (<frames>.episodes.csv, temp files) are not evaluations. No results_at/: ({}, [])."""
+    at = folder / RESULTS_AT
+    if not at.is_dir():
+        return {}, []
+    found, errors = {}, []
+    for path in sorted(at.glob("*.json")):
+        if not path.stem.isdigit():
+            continue
+        frames, name = int(path.stem), f"{RESULTS_AT}/{path.name}"
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            errors.append(f"unreadable {name}: {err}")
+            continue
+        if not isinstance(data, dict):
+            errors.append(f"unreadable {name}: not a JSON object")
+            continue
+        said = data.get("total_frames")
+        if said is not None and _float(said) != frames:
+            errors.append(f"unreadable {name}: total_frames {said} is not {frames}")
+            continue
+        found[frames] = data
+    return dict(sorted(found.items())), errors
 
 
 class Metrics(NamedTuple):
@@ -262,6 +297,7 @@ def load_run(folder: Path) -> Run | CrashedFolder | None:
             run.episodes = read_episodes(folder / EPISODES_FILE)
         except (OSError, ValueError, csv.Error) as err:
             run.episodes_error = f"unreadable {EPISODES_FILE}: {err}"
+    run.results_at, run.results_at_errors = read_results_at(folder)
     run.last_frame, run.curve, run.evals, run.corrupt = read_metrics(folder / METRICS)
     if run.crashed is None and run.results is None and run.last_frame is None:
         run.crashed = f"crashed at start (or just started): config.yaml but no {METRICS} rows"

@@ -206,6 +206,10 @@ def warning_lines(runs: list[Run]) -> list[str]:
     if unread:
         out.append(f"{len(unread)} run(s) with an unreadable episodes.csv (marl_eval.json takes their results.json "
                    "means instead): " + ", ".join(f"`{r.path}` ({r.episodes_error})" for r in unread))
+    unread_at = [r for r in runs if r.results_at_errors]
+    if unread_at:
+        out.append(f"{len(unread_at)} run(s) with unreadable results_at/ files (left out of budgets_at.md): "
+                   + ", ".join(f"`{r.path}` ({'; '.join(r.results_at_errors)})" for r in unread_at))
     if len(budgets(runs)) > 1:
         out.append(f"runs have different training budgets (total_frames {', '.join(map(str, budgets(runs)))}); "
                    "the tables pool them: see runs.csv")

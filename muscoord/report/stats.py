@@ -13,6 +13,7 @@ optimality gap and performance profiles.
 
     iqm(x)                                      # scalar
     bootstrap_ci([x_stratum1, ...], iqm)        # (low, high): resample within each stratum
+    difference_ci(x, y)                         # (low, high) of mean(x) - mean(y), unpaired
     probability_of_improvement(x, y)            # scalar in [0, 1]
     poi_ci([(x1, y1), ...])                     # (low, high) of the mean P over strata
 """
@@ -57,6 +58,12 @@ def bootstrap_ci(strata, statistic=iqm, reps: int = REPS, level: float = LEVEL,
     rng = np.random.default_rng(seed)
     samples = np.concatenate([_resample(x, reps, rng) for x in strata], axis=1)
     return percentile_interval(statistic(samples, axis=-1), level, method)
+
+
+def difference_ci(x, y, reps: int = REPS, level: float = LEVEL, seed: int = 0) -> tuple[float, float]:
+    """Percentile CI of mean(x) - mean(y), resampling x and y independently (two unpaired groups)."""
+    rng = np.random.default_rng(seed)
+    return percentile_interval(_resample(x, reps, rng).mean(axis=1) - _resample(y, reps, rng).mean(axis=1), level)
 
 
 def _poi(x: np.ndarray, y: np.ndarray) -> np.ndarray:
