@@ -13,7 +13,7 @@ from omegaconf.errors import InterpolationResolutionError
 from muscoord.config import ConfigError, check_choice
 from muscoord.loggers import check_logger
 
-PRECISIONS = ("fp32", "bf16")  # algo.precision of the packed learner's matmuls
+PRECISIONS = ("fp32", "bf16", "auto")  # algo.precision of the packed learner's matmuls (auto: muscoord.hardware)
 METRICS_INTERVAL = 50  # frames per metrics.csv row when a config has no metrics_interval
 # algo keys of the TorchRL SACLoss learner (muscoord/bench/torchrl_sac.py, the bench's reference)
 # that no training run has: any value but these is refused in one line.

@@ -47,10 +47,10 @@ from torchrl.data import Bounded
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
 from torchrl.modules.distributions.utils import safetanh_noeps
 
-from muscoord.checks import PRECISIONS
 from muscoord.config import ConfigError, check_choice
 from muscoord.packing import check_seeds
 
+PRECISIONS = ("fp32", "bf16")  # algo.precision resolved (muscoord.learners.packed.resolve_precision)
 LOSS_KEYS = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")  # PackedSAC.update's outputs
 ACT_MODES = ("random", "stochastic", "deterministic")
 STREAMS = ("init", "warmup", "act", "update", "replay")  # one generator per member and use

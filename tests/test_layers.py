@@ -21,7 +21,7 @@ LAYERS = [
     ("entry", ["muscoord.train", "muscoord.policies"]),
     ("learners", ["muscoord.learners", "muscoord.packed_sac", "muscoord.replay"]),
     ("the run's life", ["muscoord.rundir", "muscoord.bookkeeping", "muscoord.packing", "muscoord.checks"]),
-    ("building blocks", ["muscoord.make", "muscoord.gym", "muscoord.evaluation", "muscoord.episode_terms", "muscoord.checkpoint",
+    ("building blocks", ["muscoord.make", "muscoord.gym", "muscoord.evaluation", "muscoord.episode_terms", "muscoord.hardware", "muscoord.checkpoint",
                          "muscoord.runlock", "muscoord.stopping", "muscoord.metrics", "muscoord.loggers",
                          "muscoord.provenance", "muscoord (the package's __init__)"]),
     ("physics and views", ["muscoord.env", "muscoord.controllers", "muscoord.observations", "muscoord.muscles",

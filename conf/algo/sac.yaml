@@ -15,5 +15,5 @@ gamma: ${discount:${algo.c_nu},${freq}}   # derived; never typed by hand
 # compile_mode, cudagraphs) belong to the bench's reference (muscoord/bench/torchrl_sac.py) and are refused here.
 num_threads: null           # torch intra-op threads; null: runners.train divides the cores among parallel
                             # jobs (joblib n_jobs, submitit cpus_per_task); 1 is robust on busy 2-core machines
-precision: fp32             # fp32 | bf16: the packed learner's matmuls under autocast in bfloat16 (weights, Adam state
+precision: fp32             # fp32 | bf16 | auto (bf16 on CUDA or an AMX CPU, else fp32): the packed learner's matmuls under autocast in bfloat16 (weights, Adam state
                             # and losses stay fp32); muscoord/packed_sac.py

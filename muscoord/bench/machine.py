@@ -21,35 +21,10 @@ import time
 
 import torch
 
-NATIVE_BF16_FLAGS = ("avx512_bf16", "amx_bf16")  # either: bf16 matmuls in hardware (x86)
-FLAGS = ("avx512f", *NATIVE_BF16_FLAGS)
-DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
+from muscoord.hardware import DTYPES, FLAGS, NATIVE_BF16_FLAGS, cpu_info, matmul_peak  # noqa: F401 (the bench's API)
+
 # The bench's learner sizes: monoped MC (observation 11, action 8), conf/algo/sac.yaml (256 x 256, batch 256).
 OBS_DIM, ACTION_DIM, HIDDEN, BATCH = 11, 8, (256, 256), 256
-
-
-def cpu_info(path: str = "/proc/cpuinfo") -> dict:
-    """{"model": the CPU's model name, "flags": {flag: present} for FLAGS, "native_bf16": whether
-    any of NATIVE_BF16_FLAGS is present}. Where `path` cannot be read (not Linux) the model is
-    `platform`'s and every flag, and native_bf16, is None (not known)."""
-    model, flags = None, None
-    try:
-        with open(path) as f:
-            for line in f:
-                key, _, value = line.partition(":")
-                key = key.strip()
-                if key == "model name" and model is None:
-                    model = value.strip()
-                elif key in ("flags", "Features") and flags is None:  # x86, arm
-                    flags = set(value.split())
-                if model is not None and flags is not None:
-                    break
-    except OSError:
-        pass
-    model = model or platform.processor() or platform.machine() or "unknown CPU"
-    present = {flag: (flag in flags) if flags is not None else None for flag in FLAGS}
-    native = any(present[f] for f in NATIVE_BF16_FLAGS) if flags is not None else None
-    return {"model": model, "flags": present, "native_bf16": native}
 
 
 def format_cpu_line(info: dict) -> str:
@@ -58,35 +33,6 @@ def format_cpu_line(info: dict) -> str:
 
     flags = ", ".join(f"{flag} {said(v)}" for flag, v in info["flags"].items())
     return f"cpu: {info['model']} ({flags}; native bf16: {said(info['native_bf16'])})"
-
-
-def matmul_peak(precision: str, threads: int, size: int = 256, seconds: float = 1.0) -> float:
-    """GFLOP/s of a size x size x size `torch.matmul` (2 size³ FLOPs) in `precision` ("fp32" or
-    "bf16" tensors) on `threads` torch threads: the best of chunks of ~seconds/20 over `seconds`."""
-    saved = torch.get_num_threads()
-    torch.set_num_threads(int(threads))
-    try:
-        g = torch.Generator().manual_seed(0)
-        a, b = (torch.randn(size, size, generator=g).to(DTYPES[precision]) for _ in range(2))
-        out = torch.empty(size, size, dtype=DTYPES[precision])
-        clock = time.perf_counter
-        start = clock()
-        n = 0
-        while n < 3 or clock() - start < min(0.05, seconds / 10):  # warm-up, and one matmul's time
-            torch.matmul(a, b, out=out)
-            n += 1
-        chunk = max(1, int(seconds / 20 / ((clock() - start) / n)))
-        best, end = float("inf"), clock() + seconds
-        while True:
-            t0 = clock()
-            for _ in range(chunk):
-                torch.matmul(a, b, out=out)
-            best = min(best, (clock() - t0) / chunk)
-            if clock() >= end:
-                break
-    finally:
-        torch.set_num_threads(saved)
-    return 2 * size ** 3 / best / 1e9
 
 
 def matmul_peaks(precisions=("fp32", "bf16"), threads=(1, 2), size: int = 256, seconds: float = 1.0,

@@ -43,6 +43,7 @@ from muscoord.checks import identity
 from muscoord.config import ConfigError
 from muscoord.episode_terms import EpisodeTermSums
 from muscoord.evaluation import eval_seeds, evaluate, upper_bound
+from muscoord.hardware import bf16_is_native, cpu_info, matmul_peak
 from muscoord.make import build_env
 from muscoord.mirror import mirror_indices
 from muscoord.packed_sac import LOSS_KEYS, PackedSAC
@@ -308,7 +309,7 @@ def build_pack(cfg: DictConfig, seeds: list[int], device) -> tuple:
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_dim = env.action_spec.shape[-1]
     sac = PackedSAC(cfg.algo, seeds=seeds, obs_dim=obs_dim, action_dim=action_dim,
-                    gamma=float(cfg.algo.gamma), device=device)
+                    gamma=float(cfg.algo.gamma), device=device, precision=resolve_precision(cfg, device))
     base = env.base_env
     capacity = replay_capacity(int(cfg.total_frames), int(cfg.frames_per_batch), 1, mirrored=base.is_biped,
                                buffer_size=int(cfg.algo.buffer_size))
@@ -319,6 +320,28 @@ def build_pack(cfg: DictConfig, seeds: list[int], device) -> tuple:
     if base.is_biped:
         mirror = mirror_indices(cfg.task, env.transform[0].kind, str(cfg.obs.name))
     return env, eval_env, sac, replay, mirror
+
+
+def resolve_precision(cfg: DictConfig, device) -> str:
+    """algo.precision, with auto resolved: bf16 where its matmuls are native (CUDA, an AMX CPU), else fp32."""
+    precision = str(cfg.algo.get("precision", "fp32"))
+    if precision == "auto":
+        return "bf16" if bf16_is_native(torch.device(device)) else "fp32"
+    return precision
+
+
+def bf16_warning(cfg: DictConfig, device) -> str | None:
+    """One line when bf16 was asked for on a CPU that emulates it, with what it costs here
+    (a 256³ matmul in each precision, measured now); None otherwise."""
+    if torch.device(device).type != "cpu" or str(cfg.algo.get("precision", "fp32")) != "bf16":
+        return None
+    cpu = cpu_info()
+    if cpu["native_bf16"] is not False:
+        return None
+    fp32, bf16 = (matmul_peak(p, 1, seconds=0.15) for p in ("fp32", "bf16"))
+    return (f"algo.precision=bf16 on {cpu['model']}, which has no native bf16 (no avx512_bf16 or amx_bf16): its "
+            f"matmuls are emulated, {bf16:.1f} GFLOP/s against fp32's {fp32:.1f} here ({fp32 / bf16:.0f}x slower; "
+            f"256³ matmul, one thread); use algo.precision=fp32, or auto (fp32 on this CPU)")
 
 
 def read_checkpoint(folder: RunFolder) -> tuple[dict, str] | None:
@@ -388,7 +411,10 @@ def train(folders: list[RunFolder], device, cleanup, stop: StopSignals, on_accep
             pack.members.append(_open_member(pack, f, index, loaded, cleanup))
     if on_accept is not None:
         on_accept()
+    warning = bf16_warning(cfg, device)
     for m in pack.members:
+        if warning is not None:
+            m.log.warning("%s", warning)
         if len(pack.members) == 1:
             m.log.info("training seed %d from frame %d", m.seed, m.frames)
         else:
@@ -415,6 +441,6 @@ def member_policy(algo, state: dict, device="cpu"):
     member = state["packed_sac"]
     sizes = member["sizes"]
     sac = PackedSAC(algo, seeds=[member["seed"]], obs_dim=sizes["obs_dim"], action_dim=sizes["action_dim"],
-                    gamma=float(algo.gamma), device=device)
+                    gamma=float(algo.gamma), device=device, precision="fp32")  # the actor acts in fp32 either way
     sac.load_member_state(0, member)
     return sac.member_policy(0)
