@@ -80,3 +80,24 @@ def bf16_is_native(device: torch.device) -> bool:
     if device.type == "cuda":
         return bool(torch.cuda.is_bf16_supported())
     return bool(cpu_info()["flags"].get("amx_bf16"))
+
+
+def resolve_precision(precision: str, device) -> str:
+    """algo.precision, with auto resolved: bf16 where its matmuls are native (CUDA, an AMX CPU), else fp32."""
+    if precision == "auto":
+        return "bf16" if bf16_is_native(torch.device(device)) else "fp32"
+    return precision
+
+
+def bf16_warning(precision: str, device) -> str | None:
+    """One line when bf16 was asked for on a CPU that emulates it, with what it costs here
+    (a 256³ matmul in each precision, measured now); None otherwise."""
+    if torch.device(device).type != "cpu" or precision != "bf16":
+        return None
+    cpu = cpu_info()
+    if cpu["native_bf16"] is not False:
+        return None
+    fp32, bf16 = (matmul_peak(p, 1, seconds=0.15) for p in ("fp32", "bf16"))
+    return (f"algo.precision=bf16 on {cpu['model']}, which has no native bf16 (no avx512_bf16 or amx_bf16): its "
+            f"matmuls are emulated, {bf16:.1f} GFLOP/s against fp32's {fp32:.1f} here ({fp32 / bf16:.0f}x slower; "
+            f"256³ matmul, one thread); use algo.precision=fp32, or auto (fp32 on this CPU)")

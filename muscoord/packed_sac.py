@@ -47,7 +47,7 @@ from torchrl.data import Bounded
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
 from torchrl.modules.distributions.utils import safetanh_noeps
 
-from muscoord.config import ConfigError, check_choice
+from muscoord.config import check_choice
 from muscoord.packing import check_seeds
 
 PRECISIONS = ("fp32", "bf16")  # algo.precision resolved (muscoord.learners.packed.resolve_precision)

@@ -22,7 +22,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from muscoord import checkpoint as ck
 from muscoord import policies, train
 from muscoord import provenance as prov
-from muscoord.learners import packed
+from muscoord.learners import member_state, packed
 from muscoord.learners import sb3 as sb3_glue
 from muscoord.rundir import TrainingError
 from muscoord.bench.torchrl_sac import make_sac
@@ -181,7 +181,7 @@ def test_unreadable_latest_checkpoint_falls_back_to_the_previous(finished, tmp_p
     shutil.copytree(finished[1], run)
     corrupt(run / "checkpoint.pt", how)
     with caplog.at_level(logging.WARNING, logger="muscoord"):
-        state, used = ck.load_checkpoint(run / "checkpoint.pt", required=packed.RESUME_KEYS)
+        state, used = ck.load_checkpoint(run / "checkpoint.pt", required=member_state.RESUME_KEYS)
     assert used == run / "checkpoint.prev.pt" and state["frames"] == 100
     assert str(run / "checkpoint.pt") in caplog.text and str(run / "checkpoint.prev.pt") in caplog.text
     assert "frame 100" in caplog.text

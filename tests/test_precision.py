@@ -10,7 +10,7 @@ import torch
 
 from muscoord import train
 from muscoord.checks import validate
-from muscoord.learners import packed
+from muscoord import hardware
 from test_training import cfg_of
 
 TINY = ["logger=none", "progress=false", "freq=20", "total_frames=150", "algo.hidden=[16,16]", "algo.batch_size=16",
@@ -30,8 +30,7 @@ def one_thread():
 
 
 def fake_cpu(monkeypatch, info):
-    monkeypatch.setattr(packed, "cpu_info", lambda: info)
-    monkeypatch.setattr("muscoord.hardware.cpu_info", lambda: info)
+    monkeypatch.setattr(hardware, "cpu_info", lambda: info)
 
 
 def test_bf16_without_native_bf16_warns_in_one_line(tmp_path, monkeypatch, caplog):
@@ -58,13 +57,13 @@ def test_auto_picks_bf16_only_where_it_is_fast(monkeypatch):
     cfg = cfg_of("algo.precision=auto")
     validate(cfg)
     fake_cpu(monkeypatch, AMX)
-    assert packed.resolve_precision(cfg, "cpu") == "bf16"
+    assert hardware.resolve_precision("auto", "cpu") == "bf16"
     fake_cpu(monkeypatch, EMULATED)
-    assert packed.resolve_precision(cfg, "cpu") == "fp32"
+    assert hardware.resolve_precision("auto", "cpu") == "fp32"
     monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda *a, **k: True)
-    assert packed.resolve_precision(cfg, "cuda") == "bf16"
+    assert hardware.resolve_precision("auto", "cuda") == "bf16"
     for fixed in ("fp32", "bf16"):
-        assert packed.resolve_precision(cfg_of(f"algo.precision={fixed}"), "cpu") == fixed
+        assert hardware.resolve_precision(fixed, "cpu") == fixed
 
 
 def test_auto_on_a_cpu_without_native_bf16_trains_as_fp32(tmp_path, monkeypatch):

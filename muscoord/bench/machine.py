@@ -16,10 +16,7 @@ CPU without native bf16 both are emulated and the update's mixed shapes may beat
 
 from __future__ import annotations
 
-import platform
-import time
 
-import torch
 
 from muscoord.hardware import DTYPES, FLAGS, NATIVE_BF16_FLAGS, cpu_info, matmul_peak  # noqa: F401 (the bench's API)
 

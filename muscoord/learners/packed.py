@@ -30,31 +30,27 @@ from __future__ import annotations
 import logging
 from contextlib import contextmanager
 from dataclasses import dataclass
-from pathlib import Path
 
 import torch
 from omegaconf import DictConfig, OmegaConf
-from tensordict import TensorDict
 from torchrl.envs import RewardSum
 
 from muscoord.bookkeeping import TRAINING, RunRecord, progress_bar
-from muscoord.checkpoint import CheckpointError, load_checkpoint, replay_capacity, save_checkpoint
+from muscoord.checkpoint import replay_capacity, save_checkpoint
+from muscoord.learners.member_state import env_state, read_checkpoint, restore_env_state
 from muscoord.checks import identity
-from muscoord.config import ConfigError
 from muscoord.episode_terms import EpisodeTermSums
 from muscoord.evaluation import eval_seeds, evaluate, upper_bound
-from muscoord.hardware import bf16_is_native, cpu_info, matmul_peak
+from muscoord.hardware import bf16_warning, resolve_precision
 from muscoord.make import build_env
 from muscoord.mirror import mirror_indices
 from muscoord.packed_sac import LOSS_KEYS, PackedSAC
 from muscoord.replay import PackedReplay
-from muscoord.rundir import CHECKPOINT, RUN_LOG, RunFolder, TrainingError, working_for
+from muscoord.rundir import CHECKPOINT, RUN_LOG, RunFolder, working_for
 from muscoord.stopping import RunStopped, StopSignals
 
 NAME = "sac"
 log = logging.getLogger(RUN_LOG)
-# Keys a pack checkpoint must hold to go on training from it.
-RESUME_KEYS = ("frames", "wall_time_s", "packed_sac", "train_episodes")
 
 
 @dataclass
@@ -243,28 +239,6 @@ def finish_member(pack: Pack, m: Member) -> None:
              _identity(pack, m), rng_seed=m.seed)
 
 
-def env_state(pack: Pack, k: int) -> dict:
-    """What env k needs to go on exactly from here: MuJoCo's state, its episode's terrain,
-    step and episode counters, the biped's foot order, and its row of the root tensordict
-    (observation, the condition's previous state and last action, episode sums)."""
-    base = pack.env.base_env
-    return {"physics": base.batch.state[k].copy(), "hfield": base.models[k].hfield_data.copy(),
-            "steps": int(base._steps[k]), "episode": int(base._episode[k]), "foot_order": float(base._foot_order[k]),
-            "root": pack.td[k].clone().cpu().to_dict()}
-
-
-def restore_env_state(pack: Pack, k: int, state: dict) -> None:
-    """Env k (and its row of pack.td) as `env_state` saved it."""
-    base = pack.env.base_env
-    base.batch.state[k] = state["physics"]
-    base.models[k].hfield_data[:] = state["hfield"]
-    base._steps[k], base._episode[k], base._foot_order[k] = state["steps"], state["episode"], state["foot_order"]
-    row = pack.td[k]
-    for key, value in TensorDict(state["root"], []).items(include_nested=True, leaves_only=True):
-        if key in row.keys(include_nested=True):  # what the next step reads (its action is drawn anew)
-            row.set_(key, value.to(row.get(key).device))
-
-
 def stop_all(pack: Pack, stop: StopSignals) -> None:
     """A signal: every training member checkpoints (if not at this frame already), says so, and
     the pack raises RunStopped (not when it came as the last members finished)."""
@@ -309,7 +283,8 @@ def build_pack(cfg: DictConfig, seeds: list[int], device) -> tuple:
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_dim = env.action_spec.shape[-1]
     sac = PackedSAC(cfg.algo, seeds=seeds, obs_dim=obs_dim, action_dim=action_dim,
-                    gamma=float(cfg.algo.gamma), device=device, precision=resolve_precision(cfg, device))
+                    gamma=float(cfg.algo.gamma), device=device,
+                    precision=resolve_precision(str(cfg.algo.get("precision", "fp32")), device))
     base = env.base_env
     capacity = replay_capacity(int(cfg.total_frames), int(cfg.frames_per_batch), 1, mirrored=base.is_biped,
                                buffer_size=int(cfg.algo.buffer_size))
@@ -320,60 +295,6 @@ def build_pack(cfg: DictConfig, seeds: list[int], device) -> tuple:
     if base.is_biped:
         mirror = mirror_indices(cfg.task, env.transform[0].kind, str(cfg.obs.name))
     return env, eval_env, sac, replay, mirror
-
-
-def resolve_precision(cfg: DictConfig, device) -> str:
-    """algo.precision, with auto resolved: bf16 where its matmuls are native (CUDA, an AMX CPU), else fp32."""
-    precision = str(cfg.algo.get("precision", "fp32"))
-    if precision == "auto":
-        return "bf16" if bf16_is_native(torch.device(device)) else "fp32"
-    return precision
-
-
-def bf16_warning(cfg: DictConfig, device) -> str | None:
-    """One line when bf16 was asked for on a CPU that emulates it, with what it costs here
-    (a 256³ matmul in each precision, measured now); None otherwise."""
-    if torch.device(device).type != "cpu" or str(cfg.algo.get("precision", "fp32")) != "bf16":
-        return None
-    cpu = cpu_info()
-    if cpu["native_bf16"] is not False:
-        return None
-    fp32, bf16 = (matmul_peak(p, 1, seconds=0.15) for p in ("fp32", "bf16"))
-    return (f"algo.precision=bf16 on {cpu['model']}, which has no native bf16 (no avx512_bf16 or amx_bf16): its "
-            f"matmuls are emulated, {bf16:.1f} GFLOP/s against fp32's {fp32:.1f} here ({fp32 / bf16:.0f}x slower; "
-            f"256³ matmul, one thread); use algo.precision=fp32, or auto (fp32 on this CPU)")
-
-
-def read_checkpoint(folder: RunFolder) -> tuple[dict, str] | None:
-    """(state, file name) of a member's newest checkpoint that holds what resuming needs
-    (checkpoint.pt, else checkpoint.prev.pt, said in its log), None for a fresh run.
-    Read-only. A checkpoint of the old TorchRL Collector loop is a ConfigError naming it."""
-    required = RESUME_KEYS + (("replay",) if folder.cfg.checkpoint.replay_buffer else ())
-    try:
-        loaded = load_checkpoint(folder.run_dir / CHECKPOINT, required, map_location="cpu")
-    except CheckpointError as err:
-        old = _old_loop_frames(folder.run_dir / CHECKPOINT)
-        if old is not None:
-            raise ConfigError(f"{folder.run_dir} holds a checkpoint (frame {old}) of the old TorchRL Collector loop, "
-                              f"which this version cannot go on from; move the folder away to train seed "
-                              f"{folder.seed} again (its saved policy still loads: runners.evaluate)") from None
-        folder.log.error("%s", err)
-        raise TrainingError(f"{folder.names}{err}") from None
-    if loaded is None:
-        return None
-    state, used = loaded
-    return state, used.name
-
-
-def _old_loop_frames(path: Path) -> int | None:
-    """The frame of `path` when it is a checkpoint of the old solo loop ("sac", no "packed_sac"), else None."""
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception:  # unreadable: not for this question
-        return None
-    if isinstance(state, dict) and "sac" in state and "packed_sac" not in state:
-        return int(state.get("frames", 0))
-    return None
 
 
 def _open_member(pack: Pack, folder: RunFolder, index: int, loaded, cleanup) -> Member:
@@ -411,7 +332,7 @@ def train(folders: list[RunFolder], device, cleanup, stop: StopSignals, on_accep
             pack.members.append(_open_member(pack, f, index, loaded, cleanup))
     if on_accept is not None:
         on_accept()
-    warning = bf16_warning(cfg, device)
+    warning = bf16_warning(str(cfg.algo.get("precision", "fp32")), device)
     for m in pack.members:
         if warning is not None:
             m.log.warning("%s", warning)
