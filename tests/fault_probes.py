@@ -138,8 +138,15 @@ def snapshot(folder: Path) -> dict[str, tuple[str, int]]:
 
 
 def kill9(proc: subprocess.Popen) -> None:
-    os.kill(proc.pid, signal.SIGKILL)
+    """kill -9 the run; one that already ended (it outran the probe's poll) is said, not a trace."""
+    if proc.poll() is None:
+        try:
+            os.kill(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:  # ended between the poll and the kill
+            pass
     proc.wait()
+    if proc.returncode != -signal.SIGKILL:
+        print(f"     (the run ended by itself, exit {proc.returncode}, before the probe's kill -9)", flush=True)
 
 
 def killed_after_first_checkpoint(run: Path) -> int:
