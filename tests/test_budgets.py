@@ -174,7 +174,7 @@ def test_the_smoke_budget_study_under_joblib_and_its_report(tmp_path):
                             capture_output=True, text=True, timeout=600)
     assert report.returncode == 0, report.stderr[-3000:]
     page = (sweep / "report" / "budgets_at.md").read_text()
-    assert "settled" in page and "| 3 Hz |" in page and "| 5 Hz |" in page
+    assert "**Settled**" in page and "| 3 Hz substituted | MC |" in page and "| 5 Hz nominal | FI300 |" in page
     assert (sweep / "report" / "budgets_at.png").stat().st_size > 10_000
     with open(sweep / "report" / "budgets_at.csv") as f:
         budgets = {int(r["frames"]) for r in csv.DictReader(f)}
