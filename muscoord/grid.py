@@ -60,18 +60,19 @@ def grid_jobs(experiment: str, overrides=()) -> list[list[str]]:
     return [list(job) for batch in batches for job in batch]
 
 
-def job_folders(experiment: str, jobs) -> list[Path]:
+def job_folders(experiment: str, jobs, hydra_overrides=()) -> list[Path]:
     """Hydra's job folder of each job: hydra.sweep.dir / hydra.sweep.subdir, resolved (a pack's
     members live beside it: `grid_runs`)."""
-    return [_sweep_folder(cfg, sweep) for _, cfg, sweep in _job_configs(experiment, jobs)]
+    return [_sweep_folder(cfg, sweep) for _, cfg, sweep in _job_configs(experiment, jobs, hydra_overrides)]
 
 
-def grid_runs(experiment: str, jobs) -> list[Run]:
+def grid_runs(experiment: str, jobs, hydra_overrides=()) -> list[Run]:
     """Every run of these jobs, job by job: a solo job's run in its job folder, a packed job's
     members (seeds=[...]) in their solo folders. ConfigError for a job runners.train refuses
-    before training (a bad seeds list, seeds together with seed=)."""
+    before training (a bad seeds list, seeds together with seed=). `hydra_overrides`: the
+    command line's hydra.* values (hydra.sweep.dir=...), as the launch had them."""
     runs = []
-    for job, cfg, sweep in _job_configs(experiment, jobs):
+    for job, cfg, sweep in _job_configs(experiment, jobs, hydra_overrides):
         folder = _sweep_folder(cfg, sweep)
         seeds = command_line_seeds(cfg, _keys(job))
         if seeds is None:
@@ -87,7 +88,7 @@ def _keys(job) -> set[str]:
     return {o.split("=", 1)[0].lstrip("+~") for o in job}
 
 
-def _job_configs(experiment: str, jobs):
+def _job_configs(experiment: str, jobs, hydra_overrides=()):
     """(job, its config without the hydra node, hydra.sweep unresolved) for each job.
 
     Composing costs ~0.2 s, so the config is composed once per distinct set of config
@@ -107,10 +108,10 @@ def _job_configs(experiment: str, jobs):
             values = [o for o in overrides if not _is_group(o.key_or_group)]
             plain = all(o.type == OverrideType.CHANGE and o.package is None for o in overrides)
             if not plain or any(o.key_or_group.startswith("hydra.") for o in values):
-                yield (job, *_split_hydra(_compose(experiment, job)))
+                yield (job, *_split_hydra(_compose(experiment, [*job, *hydra_overrides])))
                 continue
             if groups not in by_groups:
-                by_groups[groups] = _split_hydra(_compose(experiment, list(groups)))
+                by_groups[groups] = _split_hydra(_compose(experiment, [*groups, *hydra_overrides]))
             cfg, sweep = by_groups[groups]
             before = [(o.key_or_group, copy.deepcopy(OmegaConf.select(cfg, o.key_or_group))) for o in values]
             for o in values:

@@ -120,8 +120,8 @@ def finished_run(cfg: DictConfig, run_dir: Path) -> dict | None:
     if results_path.exists():
         try:
             results = json.loads(results_path.read_text())
-            done = int(results["total_frames"])
-        except (OSError, ValueError, KeyError, TypeError) as err:
+            done = int(results.get("total_frames", saved.get("total_frames", total)))  # an older one: its config's
+        except (OSError, ValueError, TypeError, AttributeError) as err:
             raise ConfigError(f"{results_path} cannot be read ({err}); remove it to run the final "
                               f"evaluation again from the last checkpoint") from None
         if done == total:

@@ -42,7 +42,7 @@ def main(argv=None) -> None:
     name = args.experiment.removeprefix("experiment=")
     try:
         jobs = grid_jobs(name, args.overrides)
-        runs = grid_runs(name, jobs)
+        runs = grid_runs(name, jobs, [o for o in args.overrides if o.lstrip("+~").startswith("hydra.")])
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)

@@ -262,3 +262,11 @@ def test_study_cells_compose_to_their_frequency_condition_and_controller():
     assert budget.algo.gamma == pytest.approx(1 - 0.5 / 3)
     assert (check.freq, check.obs.name, check.controller.tag, check.algo.name) == (5, "substituted", "mc", "sb3_sac")
     assert list(check.eval.at_frames) == [50000, 100000] and check.total_frames == 100000
+
+
+def test_the_listing_reads_the_sweep_dir_of_the_command_line(tmp_path):
+    """runners.grid experiment=... hydra.sweep.dir=D lists the runs in D, where the launch with
+    the same hydra.sweep.dir put them."""
+    proc = run_cli(["runners.grid", "experiment=smoke_grid", f"hydra.sweep.dir={tmp_path / 'mine'}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines()[0].split()[1] == f"{tmp_path / 'mine'}/monoped/nominal/20hz/mc/seed0"
