@@ -239,6 +239,11 @@ class RunRecord:
                       "(%s/%d.json)", self.frames, label, 100 * r["success_rate"], r["normalized_return_mean"],
                       r["normalized_return_std"], r["episodes"], RESULTS_AT, self.frames)
 
+    def stopped(self, signal_name: str) -> str:
+        """The one line a signal's stop says (train.log and the console), once the checkpoint is written."""
+        return (f"stopped by {signal_name} at frame {self.frames}; checkpoint {self.run_dir / CHECKPOINT} holds "
+                f"frame {self.last_ckpt_frames}; run the same command again to resume from there")
+
     def saved(self) -> None:
         """The learner wrote checkpoint.pt at this frame."""
         self.last_ckpt_frames, self.latest_readable = self.frames, True

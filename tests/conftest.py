@@ -60,3 +60,13 @@ def spec_stiffness_matrix(task: str, k_mono, k_bi) -> np.ndarray:
 def torch_seed():
     torch.manual_seed(0)
     return torch.Generator().manual_seed(0)
+
+
+@pytest.fixture
+def one_torch_thread():
+    """One torch thread for the test (small updates on a busy 2-core machine: two OpenMP threads
+    wait on each other), the count restored after it. Use: pytestmark = usefixtures("one_torch_thread")."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

@@ -10,7 +10,6 @@ import sys
 from pathlib import Path
 
 import pytest
-import torch
 
 from muscoord import train
 from muscoord.config import ConfigError
@@ -23,12 +22,7 @@ LEARNERS = {"sac": [], "sb3_sac": ["algo=sb3_sac"]}
 CLOCK = ("wall_time_s", "fps", "provenance")  # what may differ between two runs of the same numbers
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def rows(run: Path) -> list[dict]:

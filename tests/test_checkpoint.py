@@ -22,7 +22,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from muscoord import checkpoint as ck
 from muscoord import policies, train
 from muscoord import provenance as prov
-from muscoord.learners import member_state, packed
+from muscoord.learners import member_state
 from muscoord.learners import sb3 as sb3_glue
 from muscoord.rundir import TrainingError
 from muscoord.bench.torchrl_sac import make_sac

@@ -20,7 +20,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from muscoord import packing, policies
+from muscoord import packing
 from muscoord import train as entry
 from muscoord.learners import packed
 from muscoord.config import ConfigError
@@ -42,12 +42,7 @@ NUMBERS = ["episodes", "unstable_episodes", "train_return", "train_healthy", "tr
            "entropy"]
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    saved = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(saved)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def train(folder: Path, seeds, *overrides):

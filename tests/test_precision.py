@@ -21,12 +21,7 @@ EMULATED = {"model": "Test EPYC", "flags": {"avx512f": False, "avx512_bf16": Fal
 AMX = {"model": "Test Xeon", "flags": {"avx512f": True, "avx512_bf16": True, "amx_bf16": True}, "native_bf16": True}
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def fake_cpu(monkeypatch, info):

@@ -26,12 +26,7 @@ SMALL = ["logger=none", "progress=false", "freq=20", "total_frames=300", "algo.h
 LEARNERS = {"sac": [], "sb3_sac": ["algo=sb3_sac"]}
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def columns_and_frames(run: Path):

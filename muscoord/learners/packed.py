@@ -249,12 +249,9 @@ def stop_all(pack: Pack, stop: StopSignals) -> None:
         with working_for(m.folder):
             if m.last_ckpt_frames != m.frames:
                 save_member(pack, m)
-            m.log.warning("stopped by %s at frame %d; checkpoint %s holds frame %d; run the same command "
-                          "again to resume from there", stop.name, m.frames, m.run_dir / CHECKPOINT, m.frames)
+            m.log.warning("%s", m.stopped(stop.name))
     if len(pack.members) == 1:  # a solo run
-        m = pack.members[0]
-        raise RunStopped(f"stopped by {stop.name} at frame {m.frames}; checkpoint {m.run_dir / CHECKPOINT} holds "
-                         f"frame {m.frames}; run the same command again to resume from there", stop.signum)
+        raise RunStopped(pack.members[0].stopped(stop.name), stop.signum)
     raise RunStopped(f"pack stopped by {stop.name}: seeds {[m.seed for m in training]} checkpointed at frames "
                      f"{[m.frames for m in training]}; run the same command again to resume", stop.signum)
 

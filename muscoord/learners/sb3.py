@@ -214,10 +214,8 @@ def train(folders: list[RunFolder], device, cleanup, stop: StopSignals, on_accep
     if record.state != TRAINING:  # a non-finite loss
         return {folder.seed: record.results}
     if stop.requested:
-        msg = (f"stopped by {stop.name} at frame {record.frames}; checkpoint {run_dir / CHECKPOINT} holds frame "
-               f"{record.last_ckpt_frames}; run the same command again to resume from there")
-        folder.log.warning(msg)
-        raise RunStopped(msg, stop.signum)
+        folder.log.warning("%s", record.stopped(stop.name))
+        raise RunStopped(record.stopped(stop.name), stop.signum)
     # --- final evaluation on fresh terrain: the same terrains as a packed run of this seed; its sampled
     # actions draw from a generator of the run's seed (forked), so an evaluation at a budget leaves SB3's alone
     return {folder.seed: record.finish(sb3_policy(model), eval_env, final_seed, identity_of_run, label=" (sb3_sac)",
