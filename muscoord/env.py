@@ -167,6 +167,8 @@ class LeggedEnv(EnvBase):
         # Plain floats: OmegaConf attribute access costs microseconds on the hot path.
         self.target_velocity = float(task.target_velocity)
         self.qvel_clip = float(task.qvel_clip)
+        self.init_noise = float(task.init_noise)  # read once: a reset is per episode, OmegaConf is slow
+        self.terrain_max_height = float(task.terrain.max_height) if self.body.terrain_samples else None
         self.weights = {k: float(v) for k, v in task.reward.items()}
         # open intervals on (z, φ_b) = qpos[1:3]: [low, high] rows of m and rad
         (self._healthy_low, self._healthy_high) = np.array(
@@ -289,15 +291,15 @@ class LeggedEnv(EnvBase):
         return super().set_seed(seed, static_seed=static_seed)
 
     def _new_episode(self, ids: np.ndarray) -> None:
-        task, model = self.task, self.body.model
+        model = self.body.model
         self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE.value)
-        noise = float(task.init_noise)
+        noise = self.init_noise
         for i in ids:
             seed, stream = self._streams[i]
             rng = np.random.default_rng([seed, stream, int(self._episode[i])])
             self._episode[i] += 1
             if self.body.terrain_samples:
-                max_h = float(task.terrain.max_height)
+                max_h = self.terrain_max_height
                 h = terrain_heights(rng, self.body.terrain_samples, max_h)
                 self.models[i].hfield_data[:] = np.tile(h / max_h, 2)
             self._qpos[i] = model.qpos0 + rng.uniform(-noise, noise, model.nq)
