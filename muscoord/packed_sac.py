@@ -55,6 +55,7 @@ LOSS_KEYS = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")  # P
 ACT_MODES = ("random", "stochastic", "deterministic")
 STREAMS = ("init", "warmup", "act", "update", "replay")  # one generator per member and use
 BATCH_KEYS = ("observation", "action", "reward", "next_observation", "terminated")
+GRAPH_WARMUP = 3  # CUDA graphs: eager updates on a side stream before the capture
 ADAM = dict(beta1=0.9, beta2=0.999, eps=1e-8, weight_decay=0.0)  # torch.optim.Adam's defaults
 
 
@@ -100,7 +101,7 @@ class PackedSAC:
     """
 
     def __init__(self, algo, *, seeds, obs_dim: int, action_dim: int, gamma: float, device="cpu",
-                 precision: str | None = None):
+                 precision: str | None = None, cuda_graphs: bool | None = None):
         self.seeds = check_seeds(seeds)
         precision = str(_get(algo, "precision", "fp32") if precision is None else precision)
         check_choice("precision", precision, PRECISIONS)
@@ -165,6 +166,10 @@ class PackedSAC:
             for k in range(K)
         ]
         self.active = [True] * K
+        # CUDA graphs (algo.cuda_graphs, default on): the update on static buffers, then replayed
+        cuda_graphs = bool(_get(algo, "cuda_graphs", True) if cuda_graphs is None else cuda_graphs)
+        self.static = self.device.type == "cuda" and cuda_graphs
+        self._static, self._graph, self._static_calls = None, None, 0
 
     # ------------------------------------------------------------------ structure
     def _sizes(self, n_in: int, n_out: int) -> list[tuple[int, int]]:
@@ -176,8 +181,8 @@ class PackedSAC:
         return t[rows * k: rows * (k + 1)]
 
     def _autocast(self):
-        if self.precision == "bf16":
-            return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
+        if self.precision == "bf16":  # no cast cache under a CUDA graph (its casts are replayed, not cached)
+            return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, cache_enabled=not self.static)
         return nullcontext()
 
     @staticmethod
@@ -273,18 +278,73 @@ class PackedSAC:
         """One gradient step of every active member on `batch` (keys BATCH_KEYS, [K, B, ...]):
         the three losses from the same parameters, one Adam step of actor, critics and log α,
         then the soft target update. Returns the detached losses, α and entropy, each [K]
-        (inactive members' too, computed but not applied)."""
+        (inactive members' too, computed but not applied).
+
+        With `static` (on CUDA with algo.cuda_graphs: the default there) and every member
+        active, the step runs on static buffers (`_static_update`), replayed as one CUDA graph
+        after its warm-up; otherwise eagerly. Both run the same kernels on the same numbers."""
         for key in BATCH_KEYS:
             if key not in batch:
                 raise KeyError(f"update: batch has no {key!r}; needs {', '.join(BATCH_KEYS)}")
         B = batch["observation"].shape[1]
         noise_next = self._noise("update", B)  # s' first, then s: SACLoss's order
         noise = self._noise("update", B)
+        if self.static and all(self.active):
+            return self._static_update(batch, noise_next, noise)
+        return self._eager_update(batch, noise_next, noise)
+
+    def _eager_update(self, batch, noise_next: torch.Tensor, noise: torch.Tensor) -> dict[str, torch.Tensor]:
         out = self.losses(batch, noise_next, noise)
         total = (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).sum()
         grads = torch.autograd.grad(total, self.params)
         self._adam_and_targets(grads)
         return {k: out[k].detach() for k in LOSS_KEYS}
+
+    # ------------------------------------------------------------------ static buffers, CUDA graphs
+    def _static_update(self, batch, noise_next: torch.Tensor, noise: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The update on fixed buffers: the batch and noise copied in, `_run_static` (what the
+        graph holds), the outputs cloned out. On CUDA the first GRAPH_WARMUP calls run it on a
+        side stream (real updates: cuBLAS and the allocator settle), the next captures it as a
+        CUDA graph and every call from then on replays it: one launch, no host sync (the fused
+        Adam reads its steps on the device). On CPU (`static` set by hand: the tests) it runs
+        eagerly, the same code on the same numbers."""
+        B = batch["observation"].shape[1]
+        if self._static is None or self._static["observation"].shape[1] != B:
+            self._static = {key: torch.empty_like(batch[key]) for key in BATCH_KEYS}
+            self._static.update(noise_next=torch.empty_like(noise_next), noise=torch.empty_like(noise), out={})
+            self._graph, self._static_calls = None, 0
+        st = self._static
+        for key in BATCH_KEYS:
+            st[key].copy_(batch[key])
+        st["noise_next"].copy_(noise_next)
+        st["noise"].copy_(noise)
+        if self.device.type != "cuda":
+            self._run_static()
+        elif self._graph is not None:
+            self._graph.replay()
+        elif self._static_calls < GRAPH_WARMUP:
+            side = torch.cuda.Stream(self.device)
+            side.wait_stream(torch.cuda.current_stream(self.device))
+            with torch.cuda.stream(side):
+                self._run_static()
+            torch.cuda.current_stream(self.device).wait_stream(side)
+        else:
+            graph = torch.cuda.CUDAGraph()
+            with torch.cuda.graph(graph):  # records the kernels, runs none of them
+                self._run_static()
+            self._graph = graph
+            graph.replay()  # this call's update
+        self._static_calls += 1
+        return {k: st["out"][k].clone() for k in LOSS_KEYS}
+
+    def _run_static(self) -> None:
+        st = self._static
+        out = self._eager_update({key: st[key] for key in BATCH_KEYS}, st["noise_next"], st["noise"])
+        for k in LOSS_KEYS:
+            if k in st["out"]:
+                st["out"][k].copy_(out[k])
+            else:  # the first call (not captured): the output buffers
+                st["out"][k] = out[k].clone()
 
     @torch.no_grad()
     def _adam_and_targets(self, grads) -> None:

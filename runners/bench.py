@@ -12,6 +12,8 @@ train: first the CPU (its bf16 flags) and the measured matmul peaks (muscoord.be
      (muscoord.learners.packed: build_pack, step, learn) at 5 Hz, its core-ms per
      learner-frame against its limit (muscoord.bench.learners.train_benchmark); ending with
      goal lines (muscoord.bench.tables).
+profile: where the packed update (K=5) and the packed step go, torch.profiler categories and
+     timers (muscoord.bench.profile), fp32 (and bf16 where the CPU has it, or with --bf16).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from muscoord.bench.env import (
 )
 from muscoord.bench.learners import train_benchmark
 from muscoord.bench.machine import cpu_info, format_cpu_line, format_peaks, matmul_peaks
+from muscoord.bench.profile import format_profile, profile_step, profile_update
 from muscoord.bench.tables import format_train_goals, format_train_table
 from muscoord.config import ConfigError
 
@@ -44,11 +47,12 @@ PEAK_SECONDS = 1.0  # of each matmul peak (precision x threads), in rounds
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m runners.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("what", choices=["env", "step", "train"], help="which benchmark to run")
+    parser.add_argument("what", choices=["env", "step", "train", "profile"], help="which benchmark to run")
     parser.add_argument("--freq", type=int, default=3, help="step: the control frequency, Hz (default 3)")
     parser.add_argument("--num-envs", type=int, default=1, help="step: envs in the batch (default 1)")
+    parser.add_argument("--threads", type=int, default=1, help="profile: torch threads (default 1)")
     parser.add_argument("--bf16", action="store_true",
-                        help="train: time the bf16 cells on a CPU without native bf16 too (there its matmuls are "
+                        help="train, profile: time the bf16 cells on a CPU without native bf16 too (there its matmuls are "
                              "emulated, ~10x slower than fp32, and the bench takes 2-3x as long)")
     parser.add_argument("--repeats", type=int, default=None,
                         help=f"rounds of interleaved runs (default: env {ENV_REPEATS}, train {TRAIN_REPEATS}); "
@@ -56,7 +60,9 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     if args.repeats is not None and args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
-    if args.what != "step":  # env and train measure their own fixed rows
+    if args.threads < 1:
+        parser.error(f"--threads must be >= 1, got {args.threads}")
+    if args.what != "step":  # env, train and profile measure their own fixed rows
         given = [f for f, v, d in (("--freq", args.freq, 3), ("--num-envs", args.num_envs, 1)) if v != d]
         if given:
             parser.error(f"{' and '.join(given)} apply to `bench step` only; `bench {args.what}` measures fixed rows")
@@ -82,6 +88,14 @@ def main(argv=None) -> None:
             result = {**train_benchmark(repeats=args.repeats or TRAIN_REPEATS, precisions=precisions),
                       "cpu": cpu, "peaks": peaks}
             print(format_train_table(result))
+        elif args.what == "profile":
+            cpu = cpu_info()
+            peaks = matmul_peaks(seconds=PEAK_SECONDS, threads=tuple(sorted({1, args.threads})))
+            precisions = ("fp32", "bf16") if cpu["native_bf16"] is not False or args.bf16 else ("fp32",)
+            step = profile_step(K=5, threads=args.threads)
+            for precision in precisions:
+                update = profile_update(K=5, precision=precision, threads=args.threads, peaks=peaks)
+                print(format_profile(update, step, format_cpu_line(cpu) + "\n" + format_peaks(peaks)) + "\n")
     except ConfigError as err:  # a bad --freq or --num-envs: say so, no trace
         parser.error(str(err))
     steal = steal_share(ticks, cpu_ticks())

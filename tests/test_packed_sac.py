@@ -309,3 +309,45 @@ def test_replay_feeds_update():
     extend(replay, 0, 60)
     out = pack([1, 3]).update(replay.sample(32))
     assert out["loss_qvalue"].shape == (2,) and torch.isfinite(out["loss_qvalue"]).all()
+
+
+# ---------------------------------------------------------------------------- static buffers, CUDA graphs
+def _state(sac):
+    return [t.detach().clone() for t in sac.params + [t for layer in sac.target for t in layer]] + [sac.steps.clone()]
+
+
+def test_static_buffer_update_equals_the_eager_one():
+    """The code path a CUDA graph captures (batch and noise copied into static buffers, the
+    update on them, outputs cloned out), run on CPU, gives the eager update's numbers bit for
+    bit, also across a stretch with a member inactive (that update runs eagerly) and back."""
+    seeds = [0, 1]
+    eager, static = pack(seeds), pack(seeds)
+    assert not eager.static and not static.static  # CPU: off unless set by hand
+    static.static = True
+    for step in range(6):
+        mask = [True, step not in (2, 3)]
+        eager.set_active(mask)
+        static.set_active(mask)
+        a, b = eager.update(pack_batch(seeds, step)), static.update(pack_batch(seeds, step))
+        for key in a:
+            assert torch.equal(a[key], b[key]), (step, key)
+        assert all(torch.equal(x, y) for x, y in zip(_state(eager), _state(static))), step
+    assert static._static_calls == 4  # the inactive stretch went the eager way
+    out = static.update(pack_batch(seeds, 6))
+    out["loss_qvalue"].add_(1.0)  # a caller's copy: the static buffers are not handed out
+    assert not torch.equal(out["loss_qvalue"], static._static["out"]["loss_qvalue"])
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_graph_update_equals_the_eager_one_on_cuda():
+    seeds = [0, 1, 2]
+    eager, graphed = pack(seeds, device="cuda", cuda_graphs=False), pack(seeds, device="cuda")
+    assert graphed.static and not eager.static
+    for step in range(8):  # 3 warm-up updates, the capture, replays
+        batch = {k: v.cuda() for k, v in pack_batch(seeds, step).items()}
+        a, b = eager.update(batch), graphed.update(batch)
+        for key in a:
+            torch.testing.assert_close(a[key], b[key], rtol=1e-6, atol=1e-7)
+    assert graphed._graph is not None
+    for x, y in zip(_state(eager), _state(graphed)):
+        torch.testing.assert_close(x, y, rtol=1e-5, atol=1e-6)

@@ -17,3 +17,5 @@ num_threads: null           # torch intra-op threads; null: runners.train divide
                             # jobs (joblib n_jobs, submitit cpus_per_task); 1 is robust on busy 2-core machines
 precision: fp32             # fp32 | bf16 | auto (bf16 on CUDA or an AMX CPU, else fp32): the packed learner's matmuls under autocast in bfloat16 (weights, Adam state
                             # and losses stay fp32); muscoord/packed_sac.py
+cuda_graphs: true           # device=cuda: the packed update on static buffers, replayed as one CUDA graph after 3
+                            # warm-up updates (same kernels, same numbers; CPU: no effect); false: eager launches
