@@ -68,10 +68,12 @@ def build_env(
     terrain: str | None = None,
     record_substeps: bool = False,
     device: str = "cpu",
+    num_threads: int | None = None,
 ) -> ComposedEnv:
     """The env of `cfg` (with cfg.task, cfg.controller, cfg.obs, cfg.freq).
 
     seed: an int, or one int per env (see `LeggedEnv`).
+    num_threads: mujoco.batch's threads for the substeps (default: min(num_envs, CPUs)).
     terrain: "uneven" | "flat", or None for the task config's `terrain.flat`.
     Keys of the returned env: `observation`, `action` (normalized, [num_envs, d_a]),
     `("next", "reward")`, `done`, `terminated`, `truncated`,
@@ -97,6 +99,7 @@ def build_env(
         flat=terrain == "flat",
         record_substeps=record_substeps,
         device=device,
+        num_threads=num_threads,
     )
     controller = make_controller(
         cfg.controller,

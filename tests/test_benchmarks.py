@@ -185,6 +185,26 @@ def test_packed_loop_benchmark_times_the_training_loop_s_own_functions(monkeypat
     (row,) = rows
     assert (row["K"], row["threads"], row["hidden"], row["batch_size"]) == (2, 1, [32, 32], 32)
     assert 0 < row["env_ms"] < row["wall_ms"]
+    assert row["cores"] == 1  # one torch thread: its envs step on that one core too
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_pack_s_envs_step_on_as_many_threads_as_torch_has(threads):
+    """build_pack gives mujoco.batch torch's thread count (at most one per env): a run given
+    one core (algo.num_threads=1, a joblib or Slurm share) does not step on the others."""
+    import torch
+
+    from muscoord.bench.learners import train_config
+    from muscoord.learners import packed
+
+    saved = torch.get_num_threads()
+    try:
+        torch.set_num_threads(threads)
+        env, eval_env, *_ = packed.build_pack(train_config(warmup=10, total_frames=20), [0, 1, 2], "cpu")
+    finally:
+        torch.set_num_threads(saved)
+    assert env.base_env.batch.nthread == threads
+    assert eval_env.base_env.batch.nthread == threads
 
 
 def test_sac_update_flops():

@@ -16,8 +16,9 @@ action 8), SAC 256 x 256 ReLU, batch 256, as conf/algo/sac.yaml.
     round (the VM's drift lands on all alike), then the median over rounds. Learner-updates/s
     = K x updates/s of the pack: all K learners' updates together.
 (c) `packed_loop_benchmark`: the training loop itself, muscoord.learners.packed, at 5 Hz.
-    A real pack (`packed.build_pack` of the composed training config: monoped MC nominal,
-    logger=none, progress=false; K members seeds 0..K-1, each a `Member` record of a folder
+    A real pack per (K, precision, threads) (`packed.build_pack` of the composed training
+    config at that torch thread count, so its envs step on as many threads, at most K:
+    monoped MC nominal, logger=none, progress=false; K members seeds 0..K-1, each a `Member` record of a folder
     in a temporary directory), its uniform-random warm-up through `packed.step`, then rounds
     of what `packed.loop` does per block with frames_per_batch=1: `packed.step` (act, env
     step and reset of the envs done, store) and `packed.learn` (one update of every member),
@@ -313,22 +314,24 @@ def packed_loop_benchmark(threads=(1, 2), sizes=PACKED_SIZES, precisions=PACKED_
     per learner-frame of the packed training loop (act + env step + store + one update of
     every member; no metrics rows, evaluations or checkpoints), env_ms the wall ms per
     learner-frame of it spent in the env step and env_core_ms that x cores (best round).
-    Each (K, precision) is one pack, warmed up for `warmup` frames (uniform random actions,
-    no updates), shared by its thread counts."""
+    Each (K, precision, threads) is one pack, built at its torch thread count (its envs'
+    substeps on as many threads, at most K: `packed.build_pack`) and warmed up for `warmup`
+    frames (uniform random actions, no updates)."""
     threads = tuple(threads)
     saved = torch.get_num_threads()
-    steps = warmup + len(threads) * (2 + repeats * frames)  # every frame a pack steps
+    steps = warmup + 2 + repeats * frames  # every frame a pack steps
     base_cfg = train_config(warmup, total_frames=steps + 1, **algo_overrides)  # +1: still training at the end
     cells = []
     try:
         with tempfile.TemporaryDirectory(prefix="muscoord-bench-") as root:
             for K in sizes:
                 for precision in precisions:
-                    cfg = copy.deepcopy(base_cfg)
-                    cfg.algo.precision = precision
-                    run = _PackRun(cfg, K, Path(root))
-                    run.run(warmup)  # uniform random actions (frames < warmup_frames), no update yet
-                    for t in threads:
+                    for t in threads:  # a pack per thread count: its envs step on as many threads as torch has
+                        torch.set_num_threads(t)
+                        cfg = copy.deepcopy(base_cfg)
+                        cfg.algo.precision = precision
+                        run = _PackRun(cfg, K, Path(root) / f"threads{t}")
+                        run.run(warmup)  # uniform random actions (frames < warmup_frames), no update yet
                         cells.append({"K": K, "precision": precision, "threads": t, "run": run,
                                       "cores": max(t, run.env_threads), "best": (float("inf"), 0.0)})
             cells.sort(key=lambda c: threads.index(c["threads"]))  # one thread-count switch per round, not one per cell

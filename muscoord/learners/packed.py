@@ -273,10 +273,15 @@ def build_pack(cfg: DictConfig, seeds: list[int], device) -> tuple:
         torch.set_num_threads(int(threads))
     if cfg.deterministic:  # deterministic torch kernels (CPU runs are repeatable without)
         torch.use_deterministic_algorithms(True)
-    env = build_env(cfg, num_envs=len(seeds), seed=list(seeds), device=device)
+    # the envs' substeps on as many threads as torch has (at most one per env): a run given one
+    # core (algo.num_threads=1, a joblib or Slurm share) steps on that core, not on every core
+    env_threads = torch.get_num_threads()
+    env = build_env(cfg, num_envs=len(seeds), seed=list(seeds), device=device,
+                    num_threads=min(len(seeds), env_threads))
     env.append_transform(RewardSum(in_keys=["reward"], out_keys=["episode_reward"]))
     env.append_transform(EpisodeTermSums(list(env.base_env.term_names)))
-    eval_env = build_env(cfg, num_envs=int(cfg.eval.episodes), seed=int(seeds[0]), device=device)
+    eval_env = build_env(cfg, num_envs=int(cfg.eval.episodes), seed=int(seeds[0]), device=device,
+                         num_threads=min(int(cfg.eval.episodes), env_threads))
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_dim = env.action_spec.shape[-1]
     sac = PackedSAC(cfg.algo, seeds=seeds, obs_dim=obs_dim, action_dim=action_dim,
