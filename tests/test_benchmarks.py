@@ -51,7 +51,8 @@ def test_step_breakdown_parts_add_up():
                                         (["step", "--num-envs", "0"], "num_envs must be"),
                                         (["env", "--repeats", "0"], "--repeats must be >= 1, got 0"),
                                         (["env", "--freq", "7"], "--freq apply to `bench step` only"),
-                                        (["train", "--num-envs", "0"], "--num-envs apply to `bench step` only")])
+                                        (["train", "--num-envs", "0"], "--num-envs apply to `bench step` only"),
+                                        (["profile", "--threads", "0"], "--threads must be >= 1, got 0")])
 def test_bench_bad_input_is_an_error_not_a_trace(argv, words, capsys):
     from runners.bench import main
 
@@ -349,3 +350,21 @@ def test_bench_train_skips_bf16_cells_without_native_bf16(monkeypatch, capsys):
     assert asked == [("fp32",), ("fp32", "bf16")]
     assert "bf16 cells skipped: no native bf16 on this CPU" in capsys.readouterr().out
     assert machine.NATIVE_BF16_FLAGS == ("avx512_bf16", "amx_bf16")
+
+
+def test_profile_parts_add_up_and_name_the_matmuls():
+    """`bench profile`: every op's self time in one category, the rest the Python between
+    them; the loop's parts add up to its total, the update the largest of them."""
+    from muscoord.bench.profile import CATEGORIES, STEP_PARTS, format_profile, profile_step, profile_update
+
+    update = profile_update(K=2, updates=3, fill=64, peaks={"fp32": {1: 50.0}}, hidden=[32, 32], batch_size=32)
+    assert list(update["parts"]) == list(CATEGORIES)
+    assert update["parts"][CATEGORIES[0]] > 0 and update["parts"][CATEGORIES[3]] > 0  # matmuls, Adam
+    assert sum(update["parts"].values()) == pytest.approx(update["profiled_ms"], rel=0.05)
+    assert update["matmul_limit_ms"] > 0 and update["wall_ms"] > 0
+    step = profile_step(K=2, frames=3, warmup=2, hidden=[32, 32], batch_size=32)
+    assert list(step["parts"]) == list(STEP_PARTS)
+    assert sum(step["parts"].values()) == pytest.approx(step["total_ms"])
+    assert step["parts"][STEP_PARTS[1]] > 0 and step["parts"][STEP_PARTS[4]] > 0  # physics, update
+    text = format_profile(update, step, "cpu: test")
+    assert "matmuls (bmm, baddbmm)" in text and "physics (mujoco.batch rollout, C)" in text

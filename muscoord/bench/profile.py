@@ -57,11 +57,11 @@ def _category(event) -> str:
 
 
 def profile_update(K: int = 5, precision: str = "fp32", threads: int = 1, updates: int = 30,
-                   fill: int = 10_000, peaks: dict | None = None) -> dict:
+                   fill: int = 10_000, peaks: dict | None = None, **algo_overrides) -> dict:
     """{"parts": {category: ms per update, profiled}, "profiled_ms", "wall_ms" (the same
     updates without the profiler, best of 3 rounds), "matmul_limit_ms" (the update's GFLOP at
     the per-core matmul peak x threads; None without `peaks`), K, precision, threads}."""
-    algo = _algo_config()
+    algo = _algo_config(**algo_overrides)
     sac, replay = _packed_learner(algo, K, precision, machine.OBS_DIM, machine.ACTION_DIM, fill, capacity=fill)
     batch = int(algo.batch_size)
     saved = torch.get_num_threads()
@@ -90,7 +90,8 @@ def profile_update(K: int = 5, precision: str = "fp32", threads: int = 1, update
     parts = {c: parts.get(c, 0.0) for c in CATEGORIES[:-1]}
     parts[CATEGORIES[-1]] = max(0.0, profiled * 1e3 - ops)
     core = machine.per_core_peak(peaks, precision)
-    limit = None if core is None else K * machine.SAC_UPDATE_GFLOP / (core * threads) * 1e3
+    gflop = machine.update_gflop([int(h) for h in algo.hidden], batch)
+    limit = None if core is None else K * gflop / (core * threads) * 1e3
     return {"parts": parts, "profiled_ms": profiled * 1e3, "wall_ms": wall * 1e3, "matmul_limit_ms": limit,
             "K": K, "precision": precision, "threads": threads}
 
@@ -101,12 +102,12 @@ STEP_PARTS = ("act (policy forward, noise)", "physics (mujoco.batch rollout, C)"
               "rest (action mask, per-member bookkeeping, the loss records)")
 
 
-def profile_step(K: int = 5, threads: int = 1, frames: int = 100, warmup: int = 300) -> dict:
+def profile_step(K: int = 5, threads: int = 1, frames: int = 100, warmup: int = 300, **algo_overrides) -> dict:
     """{"parts": {STEP_PARTS: ms per pack step}, "total_ms", K, threads, "env_threads"}: blocks
     of the training loop as the loop benchmark runs them (`learners.packed.step`, then
     `learners.packed.learn` of every member), past a warm-up of `warmup` frames, each part
     timed by a wrapper; best of 3 rounds of `frames` steps."""
-    cfg = train_config(warmup=warmup, total_frames=warmup + 4 * frames)
+    cfg = train_config(warmup=warmup, total_frames=warmup + 4 * frames + 3, **algo_overrides)
     saved = torch.get_num_threads()
     torch.set_num_threads(threads)
     originals = packed.actions, packed.learn

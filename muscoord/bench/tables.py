@@ -149,7 +149,7 @@ def _frame_goal(rows, precision: str, peaks) -> str | None:
     best, limit = min(limits, key=lambda rl: rl[0]["core_ms"] / rl[1])
     ratio = best["core_ms"] / limit
     verdict = "met" if ratio <= goal else "missed"
-    return (f"{what} ({_threads(best['threads'])}, {best['cores']} cores): {best['core_ms']:.2f} vs {limit:.2f}, "
+    return (f"{what} ({_threads(best['threads'])}, {best['cores']} core{'s' if best['cores'] != 1 else ''}): {best['core_ms']:.2f} vs {limit:.2f}, "
             f"{ratio:.2f}x ({verdict})")
 
 
