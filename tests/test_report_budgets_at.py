@@ -167,6 +167,18 @@ def test_learner_comparison(report):
     assert "| 3 Hz nominal | MC | 300 | 85.0 (3) | 55.0 (3) | +30.0 [" in text
 
 
+def test_learners_per_seed(report):
+    """Every seed's success and normalized return of both learners at each shared budget."""
+    root, _ = report
+    text = (root / "out" / "budgets_at.md").read_text()
+    assert "## monoped: per seed, SAC and SB3" in text
+    # seed 2 at 200: sac (0.8 + 0.1) x 100, sb3 (0.4 + 0.1) x 100; returns 0.8, 0.55
+    assert "| 3 Hz nominal | MC | 200 | 2 | 90.0 | 50.0 | 0.800 | 0.550 |" in text
+    assert "| 3 Hz nominal | MC | 100 | 0 | 20.0 | 10.0 | 0.300 | 0.200 |" in text
+    assert sum(line.startswith("| 3 Hz nominal | MC | ") and line.count("|") == 9
+               for line in text.split("## monoped: per seed")[1].splitlines()) == 3 * 3  # budgets x seeds
+
+
 def test_page_states_its_definitions_and_links(report):
     root, _ = report
     out = root / "out"

@@ -75,6 +75,7 @@ class Series:
     obs: str
     controller: str
     values: dict[int, dict[str, dict[str, float | None]]] = field(default_factory=dict)  # frames: run: metric
+    seed_of: dict[str, int] = field(default_factory=dict)  # run: its seed
 
     @property
     def budgets(self) -> list[int]:
@@ -105,6 +106,7 @@ def series(runs: list[Run]) -> dict[tuple, Series]:
         if not (r.finished and r.results_at):
             continue
         s = out.setdefault(r.cell, Series(*r.cell))
+        s.seed_of[str(r.path)] = int(r.seed)
         for frames, result in r.results_at.items():
             s.values.setdefault(frames, {})[str(r.path)] = _values(result)
     order = sorted(out, key=lambda c: (grid.task_key(c[0]), -c[1], grid.condition_key(c[2]), grid.controller_key(c[3])))
@@ -159,6 +161,25 @@ class Comparison:
         if len(x) < 2 or len(y) < 2:
             return Change(value, None, None, min(len(x), len(y)))
         return Change(value, *stats.difference_ci(x, y), min(len(x), len(y)))
+
+
+def learner_pairs(table: dict[tuple, Series]) -> list[tuple[Series, Series, str]]:
+    """(the default learner's series, another learner's, its algo) for every cell and controller both have."""
+    out = []
+    for (task, freq, obs, key), s in table.items():
+        tag, algo = grid.split_key(key)
+        if algo != grid.DEFAULT_ALGO:
+            continue
+        for (t2, f2, o2, key2), other in table.items():
+            tag2, algo2 = grid.split_key(key2)
+            if (t2, f2, o2, tag2) == (task, freq, obs, tag) and algo2 != grid.DEFAULT_ALGO:
+                out.append((s, other, algo2))
+    return out
+
+
+def per_seed(s: Series, frames: int, metric: str) -> dict[int, float]:
+    """{seed: value} of the series' runs at this budget."""
+    return {s.seed_of[run]: v for run, v in s.column(frames, metric).items()}
 
 
 def learner_rows(table: dict[tuple, Series]) -> list[Comparison]:
@@ -254,6 +275,21 @@ def markdown(runs: list[Run]) -> str:
                     cells += [_mean_n(c.mine[m], d), _mean_n(c.theirs[m], d), show(c.difference(m), d, signed=True)]
                 lines.append(f"| {grid.row_label(c.freq, c.obs)} | {grid.label(c.tag)} | {c.frames} | "
                              + " | ".join(cells) + " |")
+            lines.append("")
+            lines += [f"## {task}: per seed, {a} and {b}", "",
+                      f"| freq condition | controller | frames | seed | success {a} (%) | success {b} (%) "
+                      f"| return {a} | return {b} |", "|---|---|---|---|---|---|---|---|"]
+            for mine, other, algo in learner_pairs(table):
+                if mine.task != task or algo != versus:
+                    continue
+                tag = grid.split_key(mine.controller)[0]
+                for frames in sorted(set(mine.budgets) & set(other.budgets)):
+                    cols = [per_seed(x, frames, m) for m in SHOWN for x in (mine, other)]
+                    for seed in sorted(set().union(*cols)):
+                        cells = [_f(c[seed], DIGITS[m]) if seed in c else "-"
+                                 for c, m in zip(cols, [m for m in SHOWN for _ in (0, 1)])]
+                        lines.append(f"| {grid.row_label(mine.freq, mine.obs)} | {grid.label(tag)} | {frames} | "
+                                     f"{seed} | " + " | ".join(cells) + " |")
             lines.append("")
     if not table:
         lines.append("No finished run with results_at/ entries.")
