@@ -220,6 +220,20 @@ class RunRecord:
                 if key != "frames":
                     self.logger.log_scalar(key, value, step=self.frames)
 
+    def after_frame(self, stop_requested: bool, *, periodic_evaluation, save_checkpoint, budget_evaluation) -> Due:
+        """What follows a frame, the same for every learner (SPEC §8 cadence): the metrics row
+        (with `periodic_evaluation()`, an `evaluate` result, when one is due), the checkpoint
+        (`save_checkpoint()`), and at a budget of eval.at_frames below total_frames the full
+        evaluation (`budget_evaluation()`, on any frame, a row's or not). Returns what was due."""
+        due = self.due(stop_requested)
+        if due.row:
+            self.write_row(periodic_evaluation() if due.evaluate else None)
+        if due.checkpoint:
+            save_checkpoint()
+        if self.budget_due():
+            budget_evaluation()
+        return due
+
     def budget_due(self) -> bool:
         """Whether this frame is a budget of eval.at_frames below total_frames (total_frames's is `finish`)."""
         return self.frames in self.budgets and self.frames < int(self.cfg.total_frames)

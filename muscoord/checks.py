@@ -85,7 +85,11 @@ def validate(cfg: DictConfig) -> None:
             f"algo.warmup_frames={cfg.algo.warmup_frames}: nothing would be learnt"
         )
     metrics_interval(cfg)
-    budgets(cfg)
+    block = int(cfg.frames_per_batch)
+    off = [b for b in budgets(cfg) if b < int(cfg.total_frames) and b % block]
+    if block > 1 and off:  # the loop looks at a run's frames once per block of env steps
+        raise ConfigError(f"eval.at_frames={off}: not multiples of frames_per_batch={block}, whose blocks of env "
+                          f"steps these budgets fall inside; use multiples of {block}, or frames_per_batch=1")
     check_choice("resume", cfg.resume, ("auto", "never"))
     check_choice("algo.precision", str(cfg.algo.get("precision", "fp32")), PRECISIONS)
     for key, default in LEGACY_LEARNER_KEYS.items():

@@ -44,12 +44,15 @@ def run(tmp_path, name, *overrides, algo="sac", seeds=None):
 @pytest.mark.parametrize("algo", list(LEARNERS))
 def test_budgets_are_full_evaluations_and_leave_training_as_it_was(tmp_path, algo):
     plain = run(tmp_path, "plain", "total_frames=300", algo=algo)
-    budgeted = run(tmp_path, "budgeted", "total_frames=300", "eval.at_frames=[150,200,300,5000]", algo=algo)
+    # 170: a frame with no metrics row, evaluation or checkpoint due (metrics_interval 50)
+    budgeted = run(tmp_path, "budgeted", "total_frames=300", "eval.at_frames=[150,170,200,300,5000]", algo=algo)
     assert rows(tmp_path / "plain") == rows(tmp_path / "budgeted")  # the same training, number for number
     assert {k: v for k, v in plain.items() if k not in CLOCK} == {k: v for k, v in budgeted.items() if k not in CLOCK}
     at = tmp_path / "budgeted" / "results_at"
-    assert sorted(p.name for p in at.iterdir()) == ["150.episodes.csv", "150.json", "200.episodes.csv", "200.json",
+    assert sorted(p.name for p in at.iterdir()) == ["150.episodes.csv", "150.json", "170.episodes.csv", "170.json",
+                                                     "200.episodes.csv", "200.json",
                                                      "300.episodes.csv", "300.json"]  # 5000: not reached
+    assert json.loads((at / "170.json").read_text())["total_frames"] == 170
     # the one at total_frames is results.json, its episodes episodes.csv
     assert json.loads((at / "300.json").read_text()) == json.loads((tmp_path / "budgeted" / "results.json").read_text())
     assert (at / "300.episodes.csv").read_text() == (tmp_path / "budgeted" / "episodes.csv").read_text()
@@ -143,10 +146,11 @@ def test_a_run_of_an_older_version_extends_keeping_its_results(tmp_path):
     assert json.loads((folder / "results.json").read_text())["total_frames"] == 400
 
 
-@pytest.mark.parametrize("bad", ["eval.at_frames=5000", "eval.at_frames=[100,-5]", "eval.at_frames=[1.5]"])
+@pytest.mark.parametrize("bad", [["eval.at_frames=5000"], ["eval.at_frames=[100,-5]"], ["eval.at_frames=[1.5]"],
+                                 ["eval.at_frames=[150]", "frames_per_batch=20"]])  # 150 inside a block of 20
 def test_bad_budgets_are_named(tmp_path, bad):
     with pytest.raises(ConfigError, match="eval.at_frames"):
-        run(tmp_path, "run", "total_frames=300", bad)
+        run(tmp_path, "run", "total_frames=300", *bad)
     assert not (tmp_path / "run").exists()
     assert os.listdir(tmp_path) == []
 

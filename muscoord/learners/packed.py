@@ -188,16 +188,13 @@ def loop(pack: Pack, stop: StopSignals) -> None:
 
 
 def after_step(pack: Pack, m: Member, stop: StopSignals) -> None:
-    """Member m's metrics row (with its evaluation), checkpoint and, at total_frames, its end."""
-    due = m.due(stop.requested)
-    if not due.row:
-        return
-    m.write_row(periodic_evaluation(pack, m) if due.evaluate else None)
-    if due.checkpoint:
-        save_member(pack, m)
-    if m.budget_due():  # a full evaluation at this budget (eval.at_frames), into results_at/
-        m.evaluate_budget(pack.sac.member_policy(m.index), pack.eval_env,
-                          eval_seeds(m.seed, int(m.cfg.eval.seed_offset)).final, _identity(pack, m), rng_seed=m.seed)
+    """Member m's metrics row (with its evaluation), checkpoint, full evaluation at a budget
+    (eval.at_frames, into results_at/) and, at total_frames, its end."""
+    m.after_frame(stop.requested, periodic_evaluation=lambda: periodic_evaluation(pack, m),
+                  save_checkpoint=lambda: save_member(pack, m),
+                  budget_evaluation=lambda: m.evaluate_budget(
+                      pack.sac.member_policy(m.index), pack.eval_env,
+                      eval_seeds(m.seed, int(m.cfg.eval.seed_offset)).final, _identity(pack, m), rng_seed=m.seed))
     if m.frames >= int(m.cfg.total_frames):
         finish_member(pack, m)
 

@@ -292,15 +292,13 @@ class _Steps:
             if not record.record_losses(losses):
                 self.stopping = True  # the next step's callback ends learn()
                 return
-        due = record.due(self.stop.requested)
+        due = record.after_frame(self.stop.requested, periodic_evaluation=self._periodic_evaluation,
+                                 save_checkpoint=self.checkpoint,
+                                 budget_evaluation=lambda: record.evaluate_budget(
+                                     sb3_policy(self.model), self.eval_env, self.final_seed, self.identity,
+                                     label=" (sb3_sac)", rng_seed=int(record.cfg.seed)))
         if due.row:
-            record.write_row(self._periodic_evaluation() if due.evaluate else None)
             self.bar.update(frames - self.bar.n)
-        if due.checkpoint:
-            self.checkpoint()
-        if record.budget_due():  # a full evaluation at this budget (eval.at_frames), into results_at/
-            record.evaluate_budget(sb3_policy(self.model), self.eval_env, self.final_seed, self.identity,
-                                   label=" (sb3_sac)", rng_seed=int(record.cfg.seed))
         if self.stop.requested:
             self.stopping = True  # the next step's callback ends learn()
 
