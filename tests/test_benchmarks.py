@@ -368,3 +368,20 @@ def test_profile_parts_add_up_and_name_the_matmuls():
     assert step["parts"][STEP_PARTS[1]] > 0 and step["parts"][STEP_PARTS[4]] > 0  # physics, update
     text = format_profile(update, step, "cpu: test")
     assert "matmuls (bmm, baddbmm)" in text and "physics (mujoco.batch rollout, C)" in text
+
+
+def test_importing_muscoord_sets_gomp_spincount_unless_the_user_did():
+    """muscoord/__init__.py sets GOMP_SPINCOUNT before torch loads OpenMP (runners import muscoord
+    first); a value in the environment is kept."""
+    import os
+    import subprocess
+    import sys
+
+    code = "import runners.train, os; print(os.environ['GOMP_SPINCOUNT'])"
+    env = {k: v for k, v in os.environ.items() if k != "GOMP_SPINCOUNT"}
+    cwd = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=cwd, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "20000"
+    out = subprocess.run([sys.executable, "-c", code], env={**env, "GOMP_SPINCOUNT": "7"}, cwd=cwd,
+                         capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "7"
