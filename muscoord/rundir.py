@@ -55,7 +55,7 @@ log = logging.getLogger(RUN_LOG)
 RESUMABLE_KEYS = ("resume", "progress", "device", "logger", "eval.final_episodes", "eval.final_stochastic", "hydra",
                   # how the update is computed, not what: same maths up to rounding
                   "algo.fast_loss", "algo.fused_adam", "algo.num_threads", "algo.compile",
-                  "algo.compile_mode", "algo.cudagraphs",
+                  "algo.compile_mode", "algo.cudagraphs", "algo.cuda_graphs",
                   # package versions and git revision of the code (muscoord.provenance): recorded, not compared
                   "provenance",
                   # how often metrics.csv gets a row, and the pack a run trained in: not what it learns

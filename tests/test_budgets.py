@@ -177,3 +177,16 @@ def test_the_smoke_budget_study_under_joblib_and_its_report(tmp_path):
     with open(sweep / "report" / "budgets_at.csv") as f:
         budgets = {int(r["frames"]) for r in csv.DictReader(f)}
     assert budgets == {200, 300, 400}
+
+
+def test_a_run_saved_before_algo_cuda_graphs_existed_goes_on(tmp_path):
+    """A key that only says how the update is launched (algo.cuda_graphs, added after runs were
+    started) does not refuse a folder whose config.yaml lacks it."""
+    from omegaconf import OmegaConf
+
+    run(tmp_path, "old", "total_frames=200")
+    saved = OmegaConf.load(tmp_path / "old" / "config.yaml")
+    del saved.algo["cuda_graphs"]
+    OmegaConf.save(saved, tmp_path / "old" / "config.yaml")
+    out = run(tmp_path, "old", "total_frames=300")
+    assert out["total_frames"] == 300
