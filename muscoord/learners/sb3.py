@@ -214,8 +214,9 @@ def train(folders: list[RunFolder], device, cleanup, stop: StopSignals, on_accep
     if record.state != TRAINING:  # a non-finite loss
         return {folder.seed: record.results}
     if stop.requested:
-        folder.log.warning("%s", record.stopped(stop.name))
-        raise RunStopped(record.stopped(stop.name), stop.signum)
+        message = record.stopped(stop.name)
+        folder.log.warning("%s", message)
+        raise RunStopped(message, stop.signum)
     # --- final evaluation on fresh terrain: the same terrains as a packed run of this seed; its sampled
     # actions draw from a generator of the run's seed (forked), so an evaluation at a budget leaves SB3's alone
     return {folder.seed: record.finish(sb3_policy(model), eval_env, final_seed, identity_of_run, label=" (sb3_sac)",

@@ -185,19 +185,13 @@ def per_seed(s: Series, frames: int, metric: str) -> dict[int, float]:
 def learner_rows(table: dict[tuple, Series]) -> list[Comparison]:
     """Every (cell, controller, budget) that the default learner and another share (both with >= 1 seed)."""
     out = []
-    for (task, freq, obs, key), s in table.items():
-        tag, algo = grid.split_key(key)
-        if algo != grid.DEFAULT_ALGO:
-            continue
-        for (t2, f2, o2, key2), other in table.items():
-            tag2, algo2 = grid.split_key(key2)
-            if (t2, f2, o2, tag2) != (task, freq, obs, tag) or algo2 == grid.DEFAULT_ALGO:
-                continue
-            for frames in sorted(set(s.budgets) & set(other.budgets)):
-                mine = {m: list(s.column(frames, m).values()) for m in SHOWN}
-                theirs = {m: list(other.column(frames, m).values()) for m in SHOWN}
-                if any(mine[m] and theirs[m] for m in SHOWN):
-                    out.append(Comparison(task, freq, obs, tag, algo2, frames, mine, theirs))
+    for s, other, algo2 in learner_pairs(table):
+        tag = grid.split_key(s.controller)[0]
+        for frames in sorted(set(s.budgets) & set(other.budgets)):
+            mine = {m: list(s.column(frames, m).values()) for m in SHOWN}
+            theirs = {m: list(other.column(frames, m).values()) for m in SHOWN}
+            if any(mine[m] and theirs[m] for m in SHOWN):
+                out.append(Comparison(s.task, s.freq, s.obs, tag, algo2, frames, mine, theirs))
     return out
 
 
@@ -284,10 +278,9 @@ def markdown(runs: list[Run]) -> str:
                     continue
                 tag = grid.split_key(mine.controller)[0]
                 for frames in sorted(set(mine.budgets) & set(other.budgets)):
-                    cols = [per_seed(x, frames, m) for m in SHOWN for x in (mine, other)]
-                    for seed in sorted(set().union(*cols)):
-                        cells = [_f(c[seed], DIGITS[m]) if seed in c else "-"
-                                 for c, m in zip(cols, [m for m in SHOWN for _ in (0, 1)])]
+                    cols = [(per_seed(x, frames, m), DIGITS[m]) for m in SHOWN for x in (mine, other)]
+                    for seed in sorted(set().union(*(c for c, _ in cols))):
+                        cells = [_f(c[seed], digits) if seed in c else "-" for c, digits in cols]
                         lines.append(f"| {grid.row_label(mine.freq, mine.obs)} | {grid.label(tag)} | {frames} | "
                                      f"{seed} | " + " | ".join(cells) + " |")
             lines.append("")
