@@ -9,7 +9,7 @@ from omegaconf import OmegaConf
 
 from muscoord.report import Run, build_report, stats
 from muscoord.report.collect import read_error, read_metrics
-from muscoord.report.curves import seed_band
+from muscoord.report.curves import seed_band, task_figure
 from runners.report import main
 
 EPISODES = {0: 100, 1: 300}   # unequal episode counts: the pooling must weight them
@@ -176,6 +176,23 @@ def test_curves_png_is_written(sweep):
     root, _, _ = sweep
     png = root / "report" / "curves_monoped.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_one_panel_curves_figure_keeps_its_title_and_legend_inside_and_apart(tmp_path):
+    """One cell gives a narrow figure: its title is wrapped, not cut at the edges, and the
+    legend sits between the title and the panel without covering either."""
+    runs = [Run(tmp_path, "monoped", ctrl, "substituted", 5, s, 3000, curve=[(0, 0.1 * s), (3000, 0.5)])
+            for ctrl in ("mc", "mc-sb3") for s in (0, 1)]
+    fig = task_figure(runs)
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    box, title = fig.bbox, fig._suptitle.get_window_extent(renderer)
+    legend = fig.legends[0].get_window_extent(renderer)
+    panel = fig.axes[0].get_tightbbox(renderer)  # with its own title
+    assert box.x0 <= title.x0 and title.x1 <= box.x1 and title.y1 <= box.y1
+    assert "\n" in fig._suptitle.get_text()
+    assert legend.y1 <= title.y0 and panel.y1 <= legend.y0
+    assert legend.y0 - panel.y1 < 0.3 * fig.dpi  # no empty band above the panel
 
 
 def test_seeds_with_different_eval_frames_are_interpolated(tmp_path):

@@ -11,6 +11,7 @@ reached it. Dashed: the upper bound, normalized return 1.0. Another learner's co
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -59,13 +60,28 @@ def plot_task(runs: list[Run], out: Path) -> list[Path]:
     e.g. when every run of the task is corrupt)."""
     if not runs:
         return []
+    fig = task_figure(runs)
+    paths = [out.with_suffix(".png"), out.with_suffix(".pdf")]
+    for p in paths:
+        fig.savefig(p, dpi=120)
+    return paths
+
+
+def task_figure(runs: list[Run]):
+    """One task's learning curves (a matplotlib Figure): a panel per (condition, frequency),
+    a line per controller; `runs` not empty."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure  # no pyplot: no global state, whatever backend is set
 
     conds, fqs = grid.conditions(runs), grid.freqs(runs)
     ctrls = sorted({r.controller for r in runs}, key=grid.controller_key)
     others = [c for c in ctrls if c not in COLOURS]
-    fig = Figure(figsize=(3.2 * len(fqs) + 1, 2.4 * len(conds) + 0.8))
+    width = 3.2 * len(fqs) + 1
+    task = runs[0].task
+    title = textwrap.wrap(f"{task}: eval normalized return, mean over seeds, shaded min–max across seeds",
+                          width=int(width * 12))  # ~12 characters an inch at 10 pt: one panel's figure is narrow
+    extra = 0.17 * (len(title) - 1)  # inches for each further title line
+    fig = Figure(figsize=(width, max(2.4 * len(conds), 3.0) + 0.8 + extra))  # >= 3 in: the y label's length
     FigureCanvasAgg(fig)
     axes = fig.subplots(len(conds), len(fqs), sharex=True, sharey=True, squeeze=False)
     for i, obs in enumerate(conds):
@@ -91,13 +107,8 @@ def plot_task(runs: list[Run], out: Path) -> list[Path]:
         for h, name in zip(*ax.get_legend_handles_labels()):
             handles.setdefault(name, h)
     height = fig.get_size_inches()[1]
-    task = runs[0].task if runs else ""
-    fig.suptitle(f"{task}: eval normalized return, mean over seeds, shaded min–max across seeds",
-                 y=1 - 0.1 / height, fontsize=10)
-    fig.legend(handles.values(), handles.keys(), loc="upper center", bbox_to_anchor=(0.5, 1 - 0.35 / height),
+    fig.tight_layout(rect=(0, 0, 1, 1 - (0.6 + extra) / height))  # before the title: tight_layout would make room for it twice
+    fig.suptitle("\n".join(title), y=1 - 0.1 / height, fontsize=10)
+    fig.legend(handles.values(), handles.keys(), loc="upper center", bbox_to_anchor=(0.5, 1 - (0.35 + extra) / height),
                fontsize=8, ncol=len(handles), frameon=False)
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.6 / height))
-    paths = [out.with_suffix(".png"), out.with_suffix(".pdf")]
-    for p in paths:
-        fig.savefig(p, dpi=120)
-    return paths
+    return fig
