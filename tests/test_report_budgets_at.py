@@ -162,6 +162,9 @@ def test_learner_comparison(report):
     assert float(r["normalized_return_difference"]) == pytest.approx(0.2)
     low, high = float(r["normalized_return_difference_ci_low"]), float(r["normalized_return_difference_ci_high"])
     assert 0 < low <= 0.2 <= high
+    assert float(r["stochastic_success_difference"]) == pytest.approx(15.0)  # the fixture's stochastic = half
+    assert float(r["stochastic_normalized_return_difference"]) == pytest.approx(0.1)
+    assert float(r["stochastic_success_difference_ci_low"]) <= 15.0 <= float(r["stochastic_success_difference_ci_high"])
     text = (root / "out" / "budgets_at.md").read_text()
     assert "## monoped: learners, SAC (sac) − SB3 (sb3_sac)" in text
     assert "| 3 Hz nominal | MC | 300 | 85.0 (3) | 55.0 (3) | +30.0 [" in text

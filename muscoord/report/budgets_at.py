@@ -19,7 +19,8 @@ out 0; "n/a" with fewer than two budgets or fewer than 2 paired seeds.
 Learners (`learner_rows`): where the default learner (sac, TorchRL's SAC) and another
 (sb3_sac) share a cell, controller and budget: each one's mean (n seeds) and the difference
 of means (sac - other) with a 95 % bootstrap CI resampling each learner's seeds on its own
-(>= 2 seeds each; otherwise the difference without a CI) -> budgets_at_learners.csv.
+(>= 2 seeds each; otherwise the difference without a CI), on the page for the deterministic
+policy's success and return, in budgets_at_learners.csv for every metric.
 
 budgets_at.csv: a row per cell x controller x budget: per metric mean, CI, n; the paired change
 from the series' previous budget (success in percentage points); `settled` on its largest budget's row.
@@ -188,8 +189,8 @@ def learner_rows(table: dict[tuple, Series]) -> list[Comparison]:
     for s, other, algo2 in learner_pairs(table):
         tag = grid.split_key(s.controller)[0]
         for frames in sorted(set(s.budgets) & set(other.budgets)):
-            mine = {m: list(s.column(frames, m).values()) for m in SHOWN}
-            theirs = {m: list(other.column(frames, m).values()) for m in SHOWN}
+            mine = {m: list(s.column(frames, m).values()) for m in METRICS}
+            theirs = {m: list(other.column(frames, m).values()) for m in METRICS}
             if any(mine[m] and theirs[m] for m in SHOWN):
                 out.append(Comparison(s.task, s.freq, s.obs, tag, algo2, frames, mine, theirs))
     return out
@@ -259,7 +260,8 @@ def markdown(runs: list[Run]) -> str:
             a, b = grid.algo_label(grid.DEFAULT_ALGO), grid.algo_label(versus)
             lines += [f"## {task}: learners, {a} ({grid.DEFAULT_ALGO}) − {b} ({versus})", "",
                       f"Mean (n seeds) of each learner and the difference of means {a} − {b} [95 % bootstrap CI, "
-                      "each learner's seeds resampled on their own; only with >= 2 seeds of each].", "",
+                      "each learner's seeds resampled on their own; only with >= 2 seeds of each]; deterministic "
+                      f"policy (the stochastic policy's and forward speed in `{LEARNERS_CSV}`).", "",
                       f"| freq condition | controller | frames | success {a} | success {b} | Δ success (pp) "
                       f"| return {a} | return {b} | Δ return |", "|---|---|---|---|---|---|---|---|---|"]
             for c in (c for c in theirs if c.versus == versus):
@@ -329,9 +331,10 @@ def write_csv(runs: list[Run], path: Path) -> None:
 
 
 def write_learners_csv(comparisons: list[Comparison], path: Path) -> None:
-    """budgets_at_learners.csv: a row per comparison; per metric each learner's mean and n, and the difference."""
+    """budgets_at_learners.csv: a row per comparison; per metric (every one of METRICS: the
+    stochastic policy's and forward speed too) each learner's mean and n, and the difference."""
     head = ["task", "freq", "condition", "controller", "learner", "versus", "frames"]
-    for m in SHOWN:
+    for m in METRICS:
         head += [f"{m}_learner", f"{m}_learner_n", f"{m}_versus", f"{m}_versus_n",
                  f"{m}_difference", f"{m}_difference_ci_low", f"{m}_difference_ci_high"]
     with path.open("w", newline="") as f:
@@ -339,7 +342,7 @@ def write_learners_csv(comparisons: list[Comparison], path: Path) -> None:
         writer.writerow(head)
         for c in comparisons:
             row = [c.task, c.freq, c.obs, c.tag, grid.DEFAULT_ALGO, c.versus, c.frames]
-            for m in SHOWN:
+            for m in METRICS:
                 x, y, d = c.mine[m], c.theirs[m], c.difference(m)
                 row += [float(np.mean(x)) if x else "", len(x), float(np.mean(y)) if y else "", len(y)]
                 row += ["", "", ""] if d is None else [d.value, _blank(d.low), _blank(d.high)]
