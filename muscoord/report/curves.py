@@ -81,7 +81,8 @@ def task_figure(runs: list[Run]):
     title = textwrap.wrap(f"{task}: eval normalized return, mean over seeds, shaded min–max across seeds",
                           width=int(width * 12))  # ~12 characters an inch at 10 pt: one panel's figure is narrow
     extra = 0.17 * (len(title) - 1)  # inches for each further title line
-    fig = Figure(figsize=(width, max(2.4 * len(conds), 3.0) + 0.8 + extra))  # >= 3 in: the y label's length
+    height = max(2.4 * len(conds), 3.0) + 0.8 + extra  # inches; panels >= 3 in tall: the y label's length
+    fig = Figure(figsize=(width, height))
     FigureCanvasAgg(fig)
     axes = fig.subplots(len(conds), len(fqs), sharex=True, sharey=True, squeeze=False)
     for i, obs in enumerate(conds):
@@ -106,7 +107,6 @@ def task_figure(runs: list[Run]):
     for ax in axes.flat:
         for h, name in zip(*ax.get_legend_handles_labels()):
             handles.setdefault(name, h)
-    height = fig.get_size_inches()[1]
     fig.tight_layout(rect=(0, 0, 1, 1 - (0.6 + extra) / height))  # before the title: tight_layout would make room for it twice
     fig.suptitle("\n".join(title), y=1 - 0.1 / height, fontsize=10)
     fig.legend(handles.values(), handles.keys(), loc="upper center", bbox_to_anchor=(0.5, 1 - (0.35 + extra) / height),
