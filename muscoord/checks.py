@@ -19,6 +19,15 @@ METRICS_INTERVAL = 50  # frames per metrics.csv row when a config has no metrics
 # that no training run has: any value but these is refused in one line.
 LEGACY_LEARNER_KEYS = {"fast_loss": False, "compile": False, "compile_mode": None, "cudagraphs": False,
                        "fused_adam": True}
+# what the packed learner has instead, named in the refusal
+PACKED_COUNTERPARTS = {"cudagraphs": "algo.cuda_graphs (the packed update's CUDA graphs, on by default with device=cuda)"}
+
+
+def legacy_key_refusal(key: str, value) -> str:
+    """The one line refusing algo.<key> (a key of LEGACY_LEARNER_KEYS) set to `value`."""
+    own = f"; the packed learner's own: {PACKED_COUNTERPARTS[key]}" if key in PACKED_COUNTERPARTS else ""
+    return (f"algo.{key}={value}: runs train with the packed learner (muscoord/packed_sac.py), which has no {key}; "
+            f"it configures the TorchRL SACLoss reference of `python -m runners.bench train` only. Drop algo.{key}{own}")
 
 
 def resolve_device(name: str) -> torch.device:
@@ -94,9 +103,7 @@ def validate(cfg: DictConfig) -> None:
     check_choice("algo.precision", str(cfg.algo.get("precision", "fp32")), PRECISIONS)
     for key, default in LEGACY_LEARNER_KEYS.items():
         if cfg.algo.get(key, default) != default:
-            raise ConfigError(f"algo.{key}={cfg.algo.get(key)}: runs train with the packed learner "
-                              f"(muscoord/packed_sac.py), which has no {key}; it configures the TorchRL SACLoss "
-                              f"reference of `python -m runners.bench train` only. Drop algo.{key}")
+            raise ConfigError(legacy_key_refusal(key, cfg.algo.get(key)))
     resolve_device(str(cfg.device))  # an unknown device, or cuda without one, before any folder
     check_logger(cfg)
 

@@ -37,7 +37,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from muscoord import train
-from muscoord.checks import LEGACY_LEARNER_KEYS
+from muscoord.checks import LEGACY_LEARNER_KEYS, legacy_key_refusal
 from muscoord.config import CONF_DIR, ConfigError
 from muscoord.packing import command_line_seeds, pack_folders
 from muscoord.rundir import TrainingError
@@ -112,9 +112,7 @@ def refuse_legacy_keys(argv) -> None:
     for arg in argv:
         key, _, value = arg.lstrip("+~").partition("=")
         if key.startswith("algo.") and key[5:] in LEGACY_LEARNER_KEYS:
-            print(f"error: {key}={value}: runs train with the packed learner (muscoord/packed_sac.py), which has no "
-                  f"{key[5:]}; it configures the TorchRL SACLoss reference of `python -m runners.bench train` only. "
-                  f"Drop {key}", file=sys.stderr)
+            print(f"error: {legacy_key_refusal(key[5:], value)}", file=sys.stderr)
             sys.exit(EXIT_REFUSED)
 
 

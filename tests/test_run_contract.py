@@ -147,4 +147,6 @@ def test_the_old_learners_options_left_the_config_and_are_refused_in_one_line(tm
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"error: {override}: runs train with the packed learner"), lines
+    if override.startswith("algo.cudagraphs"):  # a near-twin of the packed learner's own key: named
+        assert "the packed learner's own: algo.cuda_graphs" in lines[0]
     assert not (tmp_path / "run").exists()
