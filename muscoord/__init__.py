@@ -15,6 +15,16 @@ import os as _os
 _os.environ.setdefault("GOMP_SPINCOUNT", "20000")
 
 from muscoord.config import ConfigError  # noqa: E402
-from muscoord.make import build_env, make_env  # noqa: E402
 
 __all__ = ["ConfigError", "build_env", "make_env"]
+
+
+def __getattr__(name: str):
+    """`make_env` and `build_env` load muscoord.make (torch, TorchRL, MuJoCo: ~5 s) on first
+    use, so that what reads only configs and files (a refused config, the grid listing, the
+    report's tables) starts without them."""
+    if name in ("build_env", "make_env"):
+        from muscoord import make
+
+        return getattr(make, name)
+    raise AttributeError(f"module 'muscoord' has no attribute {name!r}")

@@ -6,11 +6,10 @@ one-line ConfigError naming it and the allowed ones, before any folder is made.
 
 from __future__ import annotations
 
-import torch
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import InterpolationResolutionError
 
-from muscoord.config import ConfigError, check_choice
+from muscoord.config import ConfigError, check_choice, check_condition, check_control_hz
 from muscoord.loggers import check_logger
 
 PRECISIONS = ("fp32", "bf16", "auto")  # algo.precision of the packed learner's matmuls (auto: muscoord.hardware)
@@ -32,6 +31,8 @@ def legacy_key_refusal(key: str, value) -> str:
 
 def resolve_device(name: str) -> torch.device:
     """'auto' picks cuda when present, else cpu; anything else not cpu/cuda is a ConfigError."""
+    import torch  # here, not at the top: the rest of the checks run without torch loaded
+
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     try:
@@ -81,6 +82,8 @@ def validate(cfg: DictConfig) -> None:
         cause = err.__cause__
         line = str(cause) if isinstance(cause, ConfigError) else str(err).splitlines()[0]
         raise ConfigError(line.removeprefix("ConfigError raised while resolving interpolation: ")) from None
+    check_condition(cfg.task, cfg.obs.name)
+    check_control_hz(cfg.freq, int(cfg.task.sim_hz))
     seed = cfg.seed
     if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < 2**31:
         raise ConfigError(f"seed must be a whole number from 0 to 2**31 - 1, got {seed!r} "
@@ -104,8 +107,8 @@ def validate(cfg: DictConfig) -> None:
     for key, default in LEGACY_LEARNER_KEYS.items():
         if cfg.algo.get(key, default) != default:
             raise ConfigError(legacy_key_refusal(key, cfg.algo.get(key)))
-    resolve_device(str(cfg.device))  # an unknown device, or cuda without one, before any folder
     check_logger(cfg)
+    resolve_device(str(cfg.device))  # an unknown device, or cuda without one, before any folder (loads torch: last)
 
 
 def identity(cfg: DictConfig) -> dict:

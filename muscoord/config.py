@@ -10,6 +10,7 @@ from __future__ import annotations
 from importlib.resources import files
 from pathlib import Path
 
+import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 
@@ -82,6 +83,26 @@ def frequency_error(control_hz, sim_hz: int = SIM_HZ) -> ConfigError:
     allowed = ", ".join(str(d) for d in divisors(sim_hz) if d <= 100)
     return ConfigError(f"freq {control_hz!r} Hz does not divide the {sim_hz} Hz simulation rate; "
                        f"allowed (Hz): {allowed}, ...")
+
+
+def check_control_hz(control_hz, sim_hz: int = SIM_HZ) -> int:
+    """Return control_hz as an int, or raise naming the frequencies that divide sim_hz."""
+    ok = isinstance(control_hz, (int, np.integer)) or (
+        isinstance(control_hz, float) and control_hz.is_integer()
+    )
+    if not ok or isinstance(control_hz, bool) or control_hz <= 0 or sim_hz % int(control_hz):
+        raise frequency_error(control_hz, sim_hz)
+    return int(control_hz)
+
+
+def check_condition(task: DictConfig, obs_name) -> str:
+    """obs_name as a str, or raise naming the observation conditions the task defines
+    (task.observation_conditions: the biped has nominal and substituted only)."""
+    allowed = [str(c) for c in task.observation_conditions]
+    if str(obs_name) not in allowed:
+        raise ConfigError(f"observation condition {str(obs_name)!r} is not defined for the {task.name}; "
+                          f"allowed: {', '.join(allowed)}")
+    return str(obs_name)
 
 
 def discount(c_nu, control_hz) -> float:

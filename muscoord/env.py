@@ -50,7 +50,7 @@ from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from muscoord.bodies import compile_model, terrain_heights
-from muscoord.config import ConfigError, frequency_error
+from muscoord.config import ConfigError, check_control_hz
 from muscoord.muscles import damping, incidence_matrix
 from muscoord.rendering import FrameRenderer
 
@@ -69,16 +69,6 @@ def _seed_value(value, what: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
         raise ConfigError(f"{what} must be an integer >= 0 (or a list of them, one per env), got {value!r}")
     return int(value)
-
-
-def check_control_hz(control_hz, sim_hz: int) -> int:
-    """Return control_hz as an int, or raise naming the frequencies that divide sim_hz."""
-    ok = isinstance(control_hz, (int, np.integer)) or (
-        isinstance(control_hz, float) and control_hz.is_integer()
-    )
-    if not ok or control_hz <= 0 or sim_hz % int(control_hz):
-        raise frequency_error(control_hz, sim_hz)
-    return int(control_hz)
 
 
 class LeggedEnv(EnvBase):

@@ -14,9 +14,9 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import Compose, TransformedEnv
 
-from muscoord.config import ConfigError, check_choice, group_options, load_group
+from muscoord.config import ConfigError, check_choice, check_condition, check_control_hz, group_options, load_group
 from muscoord.controllers import make_controller
-from muscoord.env import LeggedEnv, check_control_hz
+from muscoord.env import LeggedEnv
 from muscoord.observations import make_condition
 
 TERRAINS = ("uneven", "flat")
@@ -83,13 +83,8 @@ def build_env(
     if terrain is None:  # the task config decides
         terrain = "flat" if task.terrain.flat else "uneven"
     check_choice("terrain", terrain, TERRAINS)
-    obs_name = str(cfg.obs.name)
+    obs_name = check_condition(task, cfg.obs.name)
     allowed = list(task.observation_conditions)
-    if obs_name not in allowed:
-        raise ConfigError(
-            f"observation condition {obs_name!r} is not defined for the {task.name}; "
-            f"allowed: {', '.join(allowed)}"
-        )
     check_control_hz(cfg.freq, int(task.sim_hz))
     base = LeggedEnv(
         task,

@@ -32,15 +32,15 @@ import sys
 from pathlib import Path
 
 import hydra
-import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from muscoord import train
-from muscoord.checks import LEGACY_LEARNER_KEYS, legacy_key_refusal
+# Only what checks a config is imported here: torch, TorchRL, MuJoCo and the learners
+# (muscoord.train, ~5 s) load in `main` once the config's values have passed `validate`, so
+# that a bad value is refused in about a second.
+from muscoord.checks import LEGACY_LEARNER_KEYS, legacy_key_refusal, validate
 from muscoord.config import CONF_DIR, ConfigError
 from muscoord.packing import command_line_seeds, pack_folders
-from muscoord.rundir import TrainingError
 from muscoord.runlock import FolderInUse
 from muscoord.stopping import RunStopped
 
@@ -79,6 +79,8 @@ def train_pack(cfg: DictConfig, seeds: list[int], run_dir: Path) -> tuple[list[P
     """(member folders, results) of the pack of `seeds`: members in the folders of
     `pack_folders` (Hydra's run dir, when it is a solo folder, removed when empty); once the pack is
     accepted, Hydra's record and pack.log (every member's lines) in .../seeds<s_0>-<s_1>-..."""
+    from muscoord import train
+
     pack_dir, member_dirs = pack_folders(run_dir, seeds)
     handlers = []
 
@@ -120,14 +122,20 @@ def refuse_legacy_keys(argv) -> None:
 def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
     run_dir = Path(hydra_cfg.runtime.output_dir)
+    try:  # the seeds and the config's own values, before the learners load
+        seeds = command_line_seeds(cfg, override_keys(hydra_cfg))
+        validate(cfg)  # muscoord.train validates every member again, beside its folder's checks
+    except ConfigError as err:
+        remove_if_empty(run_dir)
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(EXIT_REFUSED)
+    import torch
+
+    from muscoord import train
+    from muscoord.rundir import TrainingError
+
     torch.set_num_threads(torch_threads(hydra_cfg.launcher))
-    keys = override_keys(hydra_cfg)
     try:
-        try:
-            seeds = command_line_seeds(cfg, keys)
-        except ConfigError:
-            remove_if_empty(run_dir)
-            raise
         if seeds is None:
             run_dirs = [run_dir]
             results = [train.run_one(cfg, run_dir, on_accept=lambda: write_hydra_copy(cfg, run_dir))]

@@ -18,6 +18,7 @@ from muscoord.config import load_group
         ({"freq": 0}, ["0", "allowed"]),
         ({"freq": 2.5}, ["2.5", "allowed"]),
         ({"freq": "5"}, ["'5'", "Hz"]),
+        ({"freq": True}, ["True", "Hz"]),  # a bool is an int to Python, not a frequency
         ({"task": "biped", "obs": "partial"}, ["partial", "biped", "nominal, substituted"]),
         ({"task": "biped", "obs": "delayed"}, ["delayed", "biped"]),
         ({"controller": "fi0"}, ["0", "0 < k <= 1800"]),

@@ -115,6 +115,22 @@ def test_bad_config_fails_at_start(tmp_path, args, words):
     assert not (tmp_path / "run").exists()  # a rejected config leaves no folder (Hydra made one)
 
 
+@pytest.mark.parametrize("args", [["freq=7"], ["task=biped", "obs=partial"], ["seed=-1"], ["total_frames=50"],
+                                  ["algo.precision=fp8"], ["algo.fast_loss=true"], ["seeds=[1,1]"]])
+def test_a_bad_value_is_refused_before_torch_loads(tmp_path, args):
+    """checks.validate runs before runners.train imports torch and the learners (~5 s): the
+    refusal is one line within about a second. `-X importtime` lists every module imported."""
+    proc = subprocess.run([sys.executable, "-X", "importtime", "-m", "runners.train", *TINY, *args,
+                           f"hydra.run.dir={tmp_path / 'run'}"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1, proc.stderr[-2000:]
+    imported = {line.rsplit("|", 1)[-1].strip() for line in proc.stderr.splitlines() if line.startswith("import time:")}
+    assert "omegaconf" in imported  # the listing is there
+    assert not {"torch", "mujoco", "torchrl"} & imported, errors[0]
+    assert not (tmp_path / "run").exists()
+
+
 def read_frames(path):
     with open(path) as f:
         return [int(r["frames"]) for r in csv.DictReader(f)]
