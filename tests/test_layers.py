@@ -28,6 +28,10 @@ LAYERS = [
                            "muscoord.mirror", "muscoord.bodies", "muscoord.task", "muscoord.rendering"]),
     ("config", ["muscoord.config", "muscoord.conf"]),
 ]
+# The one function-local import allowed: the package's PEP 562 `__getattr__` loads
+# muscoord.make (torch, TorchRL, MuJoCo) on the first `muscoord.make_env`, so that
+# `import muscoord` (every runner's first import) stays light. Same layer, no cycle.
+LAZY_ATTRIBUTES = {("muscoord", "muscoord.make")}
 RANK = {prefix: rank for rank, (_, prefixes) in enumerate(LAYERS) for prefix in prefixes}
 
 
@@ -98,7 +102,7 @@ def violations(root: Path = PACKAGE) -> list[str]:
         for target, line, in_function in targets:
             if target == module:
                 continue
-            if in_function:
+            if in_function and (module, target) not in LAZY_ATTRIBUTES:
                 out.append(f"{module}:{line} imports {target} inside a function")
             try:
                 theirs = layer_of(target)
