@@ -1,10 +1,16 @@
 """Shared helpers for the tests: SPEC numbers restated independently of the library."""
 
 import math
+import os
 
 import numpy as np
 import pytest
 import torch
+
+# Under pytest-xdist (`-n auto`, the README's command) the workers share the cores: each
+# worker's torch gets its share of them, so that N workers do not run N x cores threads.
+if os.environ.get("PYTEST_XDIST_WORKER_COUNT"):
+    torch.set_num_threads(max(1, (os.cpu_count() or 1) // int(os.environ["PYTEST_XDIST_WORKER_COUNT"])))
 
 # SPEC §4 ranges, rad, restated here so the tests do not read them from the code under test.
 SPEC_THETA_EQ = {
