@@ -81,7 +81,8 @@ def test_run_folder_as_a_torchrl_run(sb3_run):
     assert [r["eval_return"] != "" for r in table] == [False, True, False, True, False, True]
     warm, learnt = table[1], table[2]  # frames 100 (warm-up only) and 150 (50 updates)
     assert warm["loss_actor"] == "" and all(learnt[k] != "" for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha"))
-    assert all(r["entropy"] == "" for r in table)  # SB3 does not compute it
+    assert learnt["entropy"] != "" and all(r["entropy"] == "" for r in table[:2])  # derived once it learns
+    assert 0 < float(learnt["entropy"]) < 8 * 2  # a tanh-Normal's estimate on 8 dims, σ about 1
     assert float(learnt["alpha"]) < 1.0  # tuned down from 1.0 by its loss
     assert sum(int(r["episodes"] or 0) for r in table) > 0
     saved = json.loads((run / "results.json").read_text())
@@ -89,6 +90,39 @@ def test_run_folder_as_a_torchrl_run(sb3_run):
     for key in ("success_rate", "normalized_return_mean", "normalized_return_std", "episodes",
                 "stochastic_success_rate", "provenance", "body_mass_kg"):
         assert key in saved, key
+
+
+def test_entropy_derived_from_sb3s_logged_values_is_its_log_probs_mean():
+    """sb3_entropy against SB3 itself: -mean log π(ã|s) of the batch SAC.train draws (the first
+    `actor.action_log_prob` of a gradient step, read by a spy) for 30 updates."""
+    from muscoord.gym import MuscoordEnv
+
+    env = MuscoordEnv(freq=20)
+    model = sb3.SAC("MlpPolicy", env, learning_starts=64, batch_size=32, policy_kwargs={"net_arch": [32, 32]},
+                    seed=0, verbose=0)
+    model.learn(total_timesteps=70)  # fills the buffer, and the first updates take α off 1
+    real, drawn = model.actor.action_log_prob, []
+
+    def spy(obs):
+        action, log_prob = real(obs)
+        drawn.append(float(log_prob.detach().mean()))
+        return action, log_prob
+
+    model.actor.action_log_prob = spy
+    checked = 0
+    for _ in range(30):
+        drawn.clear()
+        model.train(gradient_steps=1, batch_size=32)
+        values = model.logger.name_to_value
+        derived = sb3_glue.sb3_entropy(values["train/ent_coef_loss"], values["train/ent_coef"],
+                                       float(model.target_entropy))
+        if derived is None:
+            assert abs(np.log(values["train/ent_coef"])) < sb3_glue.ENTROPY_MIN_LOG_ALPHA
+            continue
+        assert derived == pytest.approx(-drawn[0], abs=1e-3), (derived, -drawn[0])
+        checked += 1
+    assert checked >= 25
+    assert sb3_glue.sb3_entropy(-0.5, 0.0, -8.0) is None and sb3_glue.sb3_entropy(float("nan"), 0.5, -8.0) is None
 
 
 def test_results_are_our_evaluation_of_the_checkpoint(sb3_run):

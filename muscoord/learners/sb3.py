@@ -9,9 +9,9 @@ their cadence, the NaN stop and the end are muscoord.rundir's and muscoord.bookk
 as for the packed learner; a callback feeds them at SB3's step boundaries.
 
 What differs in its folder: metrics.csv's losses are SB3's (loss_qvalue = its critic loss,
-loss_alpha = its entropy-coefficient loss, alpha = its entropy coefficient), `entropy`
-stays empty; checkpoint.pt holds SB3's own zip of the model (`sb3_model`, bytes), the
-pickled replay buffer, RNG states and the frame and episode counters; results.json has
+loss_alpha = its entropy-coefficient loss, alpha = its entropy coefficient; `entropy` is
+derived from the last two, `sb3_entropy`); checkpoint.pt holds SB3's own zip of the model
+(`sb3_model`, bytes), the pickled replay buffer, RNG states and the frame and episode counters; results.json has
 `algo: sb3_sac`. Biped: every transition is also stored mirrored (`MirroredReplayBuffer`).
 A resume continues from the checkpoint's frame with a new episode (SB3 restarts its env),
 so it is not bit-identical to an uninterrupted run.
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import io
 import logging
+import math
 import pickle
 import random
 import time
@@ -56,6 +57,25 @@ RESUME_KEYS = ("frames", "wall_time_s", "sb3_model", "rng", "train_episodes")
 # SB3's logger keys -> metrics.csv columns
 LOSS_KEYS = {"train/actor_loss": "loss_actor", "train/critic_loss": "loss_qvalue",
              "train/ent_coef_loss": "loss_alpha", "train/ent_coef": "alpha"}
+ENTROPY_MIN_LOG_ALPHA = 1e-3  # |log α| below it (α = 1 at the first updates): no entropy for that update
+
+
+def sb3_entropy(loss_alpha: float, alpha: float, target_entropy: float) -> float | None:
+    """The policy's entropy estimate at the update's batch, -mean_b log π(ã|s) (the packed
+    learner's `entropy` column), from the two values SB3's SAC.train logs for one gradient step:
+    its α loss is -log α · (mean_b log π(ã|s) + H̄) with H̄ = target_entropy (-d_a), so
+    -mean_b log π = loss_alpha / log α + H̄. None where |log α| < ENTROPY_MIN_LOG_ALPHA: α is
+    logged in float32, and near α = 1 the ratio would amplify its rounding (past 1e-3 the
+    estimate is within ~1e-3 nats; tests/test_sb3_learner.py measures it). Per update for
+    gradient_steps=1 (the SPEC's); SB3 logs the mean over a train call's steps, so with more
+    steps it is the ratio of two means, an approximation."""
+    if not (math.isfinite(alpha) and alpha > 0 and math.isfinite(loss_alpha)):
+        return None  # the NaN stop judges α and its loss themselves
+    log_alpha = math.log(alpha)
+    if abs(log_alpha) < ENTROPY_MIN_LOG_ALPHA:
+        return None
+    return loss_alpha / log_alpha + target_entropy
+
 
 
 def is_sb3(cfg: DictConfig) -> bool:
@@ -290,6 +310,10 @@ class _Steps:
             self.updates = self.model._n_updates
             values = self.model.logger.name_to_value
             losses = {column: float(values[key]) for key, column in LOSS_KEYS.items() if key in values}
+            if "loss_alpha" in losses and "alpha" in losses:  # ent_coef=auto
+                entropy = sb3_entropy(losses["loss_alpha"], losses["alpha"], float(self.model.target_entropy))
+                if entropy is not None:
+                    losses["entropy"] = entropy
             if not record.record_losses(losses):
                 self.stopping = True  # the next step's callback ends learn()
                 return
