@@ -11,10 +11,10 @@ as for the packed learner; a callback feeds them at SB3's step boundaries.
 What differs in its folder: metrics.csv's losses are SB3's (loss_qvalue = its critic loss,
 loss_alpha = its entropy-coefficient loss, alpha = its entropy coefficient; `entropy` is
 derived from the last two, `sb3_entropy`); checkpoint.pt holds SB3's own zip of the model
-(`sb3_model`, bytes), the pickled replay buffer, RNG states and the frame and episode counters; results.json has
-`algo: sb3_sac`. Biped: every transition is also stored mirrored (`MirroredReplayBuffer`).
-A resume continues from the checkpoint's frame with a new episode (SB3 restarts its env),
-so it is not bit-identical to an uninterrupted run.
+(`sb3_model`, bytes), the pickled replay buffer, RNG states and the frame and episode
+counters; results.json has `algo: sb3_sac`. Biped: every transition is also stored
+mirrored (`MirroredReplayBuffer`). A resume continues from the checkpoint's frame with a
+new episode (SB3 restarts its env), so it is not bit-identical to an uninterrupted run.
 """
 
 from __future__ import annotations
@@ -75,7 +75,6 @@ def sb3_entropy(loss_alpha: float, alpha: float, target_entropy: float) -> float
     if abs(log_alpha) < ENTROPY_MIN_LOG_ALPHA:
         return None
     return loss_alpha / log_alpha + target_entropy
-
 
 
 def is_sb3(cfg: DictConfig) -> bool:
