@@ -146,6 +146,9 @@ def test_packed_bench_rows_tables_and_goal_lines():
 
     result = {"packed_updates": updates, "packed_loop": loop, "cpu": NATIVE, "peaks": PEAKS}
     lines = format_train_goals(result, steal=0.0).splitlines()
+    at_peak = [line for line in lines if line.startswith("  with the update at the matmul peak")]
+    assert len(at_peak) == (2 if have_sb3 else 0)  # below each updates goal, when SB3 was timed
+    lines = [line for line in lines if line not in at_peak]
     assert len(lines) == 4
     for line, precision in zip(lines, ["fp32", "fp32", "bf16", "bf16"]):
         assert re.fullmatch(r"goal: packed 5 learners " + precision + r": .*\(1 torch thread.*\): .* \((met|missed)\)",
@@ -281,6 +284,23 @@ def test_train_goals_say_met_or_missed():
     assert "its limit: skipped, no matmul peak measured (missed)" in no_peaks
 
 
+def test_the_updates_goal_says_what_it_needs_of_the_matmul_peak():
+    """With the rate and the peaks, the line below the goal: the ratio at the peak and the
+    share of the peak the goal needs (here: 2 threads, limit 2 x 50 / GFLOP learner-updates/s)."""
+    from muscoord.bench import machine
+    from muscoord.bench.tables import format_train_goals
+
+    limit = 2 * 50.0 / machine.SAC_UPDATE_GFLOP
+    rate = 0.5 * limit  # half the peak, at 1.9x SB3: 3.8x at the peak, the 3x goal needs 79 % of it
+    updates = [{"K": 5, "precision": "fp32", "threads": 2, "vs_sb3": 1.9, "per_learner": rate}]
+    lines = format_train_goals({"packed_updates": updates, "cpu": EMULATED, "peaks": PEAKS}).splitlines()
+    assert lines[:2] == ["goal: packed 5 learners fp32: learner-updates vs SB3 >= 3x (2 torch threads): 1.90x (missed)",
+                         "  with the update at the matmul peak it would read 3.80x: 3x needs 79% of the peak on this "
+                         "CPU (measured: 50%)"]
+    no_peaks = format_train_goals({"packed_updates": updates, "cpu": EMULATED}).splitlines()
+    assert not any("matmul peak it would read" in line for line in no_peaks)
+
+
 def test_train_goals_skip_bf16_without_native_bf16(monkeypatch):
     """bf16 goals only on a CPU with avx512_bf16 or amx_bf16 (cpu_info's flags, faked here)."""
     from muscoord.bench import machine
@@ -325,8 +345,9 @@ def test_bench_train_prints_its_tables_and_ends_with_the_goal_lines(monkeypatch,
     assert "SAC gradient updates/s" in out and "Packed SAC" in out and "Packed training loop" in out
     goals = [line for line in lines if line.startswith("goal: ")]
     assert len(goals) == 4 and all(line.endswith(("(met)", "(missed)")) for line in goals)
-    first = lines.index(goals[0])  # the goal lines come last, then at most the busy-machine notes
-    assert lines[first:first + 4] == goals and all("busy" in x or "shared" in x for x in lines[first + 4:])
+    first = lines.index(goals[0])  # the goal lines come last (each updates goal with its peak line when SB3
+    ends = [x for x in lines[first:] if not x.startswith("  with the update at the matmul peak")]  # was timed)
+    assert ends[:4] == goals and all("busy" in x or "shared" in x for x in ends[4:])
 
 
 def test_bench_train_skips_bf16_cells_without_native_bf16(monkeypatch, capsys):

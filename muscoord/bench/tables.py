@@ -123,7 +123,10 @@ def _bf16_skipped(cpu) -> str | None:
             "its bf16 matmuls are emulated)")
 
 
-def _updates_goal(rows, precision: str) -> str | None:
+def _updates_goal(rows, precision: str, peaks=None) -> str | None:
+    """The goal line; with the matmul peaks, a second line: what the ratio would read with the
+    update at the peak (its limit over its rate, times the ratio) and the share of the peak
+    the goal needs on this CPU."""
     goal = UPDATES_GOALS[precision]
     rows = [r for r in rows if r["K"] == GOAL_K and r["precision"] == precision]
     if not rows:
@@ -133,7 +136,13 @@ def _updates_goal(rows, precision: str) -> str | None:
         return f"{what}: skipped, stable-baselines3 is not installed (missed)"
     best = max(rows, key=lambda r: r["vs_sb3"])
     verdict = "met" if best["vs_sb3"] >= goal else "missed"
-    return f"{what} ({_threads(best['threads'])}): {best['vs_sb3']:.2f}x ({verdict})"
+    line = f"{what} ({_threads(best['threads'])}): {best['vs_sb3']:.2f}x ({verdict})"
+    limit = updates_limit(best, peaks) if peaks and best.get("per_learner") else None
+    if limit is None:
+        return line
+    at_peak = best["vs_sb3"] * limit / best["per_learner"]
+    return (f"{line}\n  with the update at the matmul peak it would read {at_peak:.2f}x: {goal:g}x needs "
+            f"{goal / at_peak:.0%} of the peak on this CPU (measured: {best['per_learner'] / limit:.0%})")
 
 
 def _frame_goal(rows, precision: str, peaks) -> str | None:
@@ -166,7 +175,7 @@ def format_train_goals(result, steal: float | None = None, load: float | None = 
         if precision == "bf16" and _bf16_skipped(cpu):
             lines.append(_bf16_skipped(cpu))
             continue
-        lines += [line for line in (_updates_goal(result.get("packed_updates", []), precision),
+        lines += [line for line in (_updates_goal(result.get("packed_updates", []), precision, peaks),
                                     _frame_goal(result.get("packed_loop", []), precision, peaks)) if line]
     if steal is not None and steal > BUSY_STEAL:
         lines.append(f"the host was busy ({steal:.1%} CPU steal): every figure reads slow, the ratios less so")
