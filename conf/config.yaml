@@ -11,6 +11,7 @@ defaults:
   - cell: null              # cell=3hz_substituted: freq and obs (some also the controller) of one grid cell
   - experiment: null        # experiment=monoped_grid | biped_grid | smoke_grid (multiruns)
   - override hydra/job_logging: console   # no log file from Hydra: runners.train writes train.log
+  - override hydra/sweeper: checked       # a multirun's jobs all checked before the first starts
 
 freq: 5                     # control frequency ν_c in Hz: any divisor of 600 (study: 20, 10, 5, 3)
 seed: 0

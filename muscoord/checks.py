@@ -9,7 +9,7 @@ from __future__ import annotations
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import InterpolationResolutionError
 
-from muscoord.config import ConfigError, check_choice, check_condition, check_control_hz
+from muscoord.config import ConfigError, check_choice, check_condition, check_control_hz, check_device_name
 from muscoord.loggers import check_logger
 
 PRECISIONS = ("fp32", "bf16", "auto")  # algo.precision of the packed learner's matmuls (auto: muscoord.hardware)
@@ -74,8 +74,11 @@ def budgets(cfg: DictConfig) -> list[int]:
     return sorted({*at, int(cfg.total_frames)})
 
 
-def validate(cfg: DictConfig) -> None:
-    """Clear errors for values that would otherwise fail deep inside the run."""
+def validate(cfg: DictConfig, *, device_here: bool = True) -> None:
+    """Clear errors for values that would otherwise fail deep inside the run.
+
+    device_here=False checks `device`'s name only, not whether this machine has it: for a
+    sweep's jobs checked where they are launched, which may not be where they run (Slurm)."""
     try:  # a resolver's ConfigError (algo.gamma's discount, e.g. algo.c_nu=30 at 20 Hz, freq=0) surfaces here
         OmegaConf.to_container(cfg, resolve=True)
     except InterpolationResolutionError as err:
@@ -108,7 +111,9 @@ def validate(cfg: DictConfig) -> None:
         if cfg.algo.get(key, default) != default:
             raise ConfigError(legacy_key_refusal(key, cfg.algo.get(key)))
     check_logger(cfg)
-    resolve_device(str(cfg.device))  # an unknown device, or cuda without one, before any folder (loads torch: last)
+    check_device_name(cfg.device)
+    if device_here:
+        resolve_device(str(cfg.device))  # cuda asked for without one, before any folder (loads torch: last)
 
 
 def identity(cfg: DictConfig) -> dict:

@@ -7,6 +7,8 @@ single source of every number of the SPEC. `make_env` reads the same group files
 
 from __future__ import annotations
 
+import re
+import warnings
 from importlib.resources import files
 from pathlib import Path
 
@@ -37,6 +39,13 @@ def _conf_dir() -> Path:
 
 
 CONF_DIR = _conf_dir()
+
+# conf/hydra/launcher/joblib.yaml (and the submitit ones) bear the names of the launcher
+# plugins' own schemas, which Hydra 1.3 validates them against, as intended, while warning
+# in every process that composes them (joblib's workers too, which import this module
+# before they compose) that a Hydra this project does not allow (hydra-core<1.4) will stop.
+warnings.filterwarnings("ignore", message=r"\s*'hydra/launcher/\w+' is validated against ConfigStore schema",
+                        category=UserWarning)
 
 
 class ConfigError(ValueError):
@@ -103,6 +112,18 @@ def check_condition(task: DictConfig, obs_name) -> str:
         raise ConfigError(f"observation condition {str(obs_name)!r} is not defined for the {task.name}; "
                           f"allowed: {', '.join(allowed)}")
     return str(obs_name)
+
+
+DEVICE_NAME = re.compile(r"^(auto|cpu|cuda(:\d+)?)$")
+
+
+def check_device_name(name) -> str:
+    """`device` as a str, or raise naming the allowed forms (auto, cpu, cuda, cuda:<index>).
+    Whether a cuda device is present is muscoord.checks.resolve_device's question, asked on
+    the machine that runs the job."""
+    if not DEVICE_NAME.match(str(name)):
+        raise ConfigError(f"unknown device {str(name)!r}; allowed: auto, cpu, cuda, cuda:<index>")
+    return str(name)
 
 
 def discount(c_nu, control_hz) -> float:

@@ -17,7 +17,9 @@ Exit codes (every failure is one line on stderr, `error: ...`):
          could not be written (e.g. no space left on device); a pack: a member stopped so
          (the others finished)
     2    refused at start: a bad config value, a folder holding another config (or any run
-         with resume=never), a folder that is not writable; a rejected config leaves no folder
+         with resume=never), a folder that is not writable; a rejected config leaves no folder.
+         A multirun (-m): every job checked before the first starts (hydra_plugins/
+         muscoord_sweeper), one line per refused job, nothing written
     3    the folder is in use by another live process (host, pid and since when are named)
     128+N  stopped by signal N after writing a checkpoint (one line, `stopped: ...`):
          SIGTERM 143, SIGINT (Ctrl-C) 130, SIGUSR2 140; the same command resumes from that
@@ -162,6 +164,21 @@ def main(cfg: DictConfig) -> float:
     return sum(float(r["normalized_return_mean"]) for r in results) / len(results)
 
 
+def register_sweeper() -> None:
+    """Make conf/config.yaml's sweeper (hydra/sweeper=checked) known to Hydra. Hydra finds
+    plugins by walking the namespace package hydra_plugins, which an editable install's
+    import hook (pip install -e) hides from it; a registered class is found either way.
+    Hydra's scan comes first: it re-runs the modules it walks (BasicSweeper's among them),
+    and a class defined on the module before a re-run would no longer be its subclass."""
+    from hydra.core.plugins import Plugins
+
+    plugins = Plugins.instance()  # scans
+    from hydra_plugins.muscoord_sweeper.checked_sweeper import CheckedSweeper
+
+    plugins.register(CheckedSweeper)
+
+
 if __name__ == "__main__":
     refuse_legacy_keys(sys.argv[1:])
+    register_sweeper()
     main()

@@ -46,7 +46,7 @@ def wheel_venv(tmp_path_factory):
     src = tmp / "src"
     src.mkdir()
     shutil.copy2(REPO / "pyproject.toml", src)
-    for folder in ("muscoord", "runners", "conf"):
+    for folder in ("muscoord", "runners", "conf", "hydra_plugins"):
         shutil.copytree(REPO / folder, src / folder, ignore=shutil.ignore_patterns("__pycache__"))
     wheels = tmp / "wheels"
     _run([sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "--no-build-isolation",
@@ -70,7 +70,7 @@ def test_wheel_holds_every_conf_yaml(wheel_venv):
     assert "conf/config.yaml" not in names, "conf/ must ship inside the muscoord package, not as a top-level folder"
     assert {"hydra/launcher/joblib.yaml", "experiment/smoke_grid.yaml", "config.yaml"} <= set(CONF_YAMLS)
     # pyproject.toml lists the packages by hand: a new subpackage must be added there.
-    sources = sorted(p.relative_to(REPO).as_posix() for folder in ("muscoord", "runners")
+    sources = sorted(p.relative_to(REPO).as_posix() for folder in ("muscoord", "runners", "hydra_plugins")
                      for p in (REPO / folder).rglob("*") if p.suffix in (".py", ".xml"))
     unlisted = [s for s in sources if s not in names]
     assert not unlisted, f"wheel lacks {unlisted}: add their package to [tool.setuptools] packages in pyproject.toml"
@@ -99,3 +99,9 @@ def test_installed_wheel_runs_outside_checkout(wheel_venv, tmp_path):
     job = _run([python, "-m", "runners.train", "--cfg", "job"], cwd=work).stdout
     assert "task:" in job and "controller:" in job and "algo:" in job, job
     assert not (work / "outputs").exists(), "--cfg job must compose only, writing no run folder"
+
+    # the wheel's sweeper (hydra_plugins/muscoord_sweeper) checks a multirun's jobs
+    refused = subprocess.run([python, "-m", "runners.train", "-m", "freq=20,7"], cwd=work, env=_clean_env(),
+                             capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 2 and "error: job #1 (freq=7): freq 7 Hz" in refused.stderr, refused.stderr[-2000:]
+    assert not (work / "outputs").exists()
