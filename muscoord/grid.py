@@ -22,8 +22,10 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import OverrideType
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from muscoord.config import CONF_DIR, group_options, load_group
+from muscoord.checks import validate
+from muscoord.config import CONF_DIR, ConfigError, group_options, load_group
 from muscoord.packing import command_line_seeds, pack_folders
+from muscoord.sweep import job_label, swept_keys
 
 
 @dataclass(frozen=True)
@@ -68,13 +70,19 @@ def job_folders(experiment: str, jobs, hydra_overrides=()) -> list[Path]:
 
 def grid_runs(experiment: str, jobs, hydra_overrides=()) -> list[Run]:
     """Every run of these jobs, job by job: a solo job's run in its job folder, a packed job's
-    members (seeds=[...]) in their solo folders. ConfigError for a job runners.train refuses
-    before training (a bad seeds list, seeds together with seed=). `hydra_overrides`: the
-    command line's hydra.* values (hydra.sweep.dir=...), as the launch had them."""
+    members (seeds=[...]) in their solo folders. ConfigError for the first job runners.train
+    refuses before training (`checks.validate`, a bad seeds list, seeds together with seed=),
+    named as the sweep's check names it (muscoord.sweep). `hydra_overrides`: the command
+    line's hydra.* values (hydra.sweep.dir=...), as the launch had them."""
     runs = []
-    for job, cfg, sweep in _job_configs(experiment, jobs, hydra_overrides):
+    swept = swept_keys(jobs)
+    for number, (job, cfg, sweep) in enumerate(_job_configs(experiment, jobs, hydra_overrides)):
         folder = _sweep_folder(cfg, sweep)
-        seeds = command_line_seeds(cfg, _keys(job))
+        try:
+            seeds = command_line_seeds(cfg, _keys(job))
+            validate(cfg, device_here=False)
+        except ConfigError as err:
+            raise ConfigError(f"{job_label(number, job, swept)}: {err}") from None
         if seeds is None:
             runs.append(Run(tuple(job), int(cfg.seed), folder))
             continue

@@ -4,7 +4,8 @@
     -> ["job #1 (freq=7): freq 7 Hz does not divide the 600 Hz simulation rate; ..."]
 
 `hydra_plugins/muscoord_sweeper` (the sweeper of conf/config.yaml) calls this with Hydra's
-own composition of each job, so `python -m runners.train -m freq=20,7` is refused at once,
+own composition of each job (the grid listing, muscoord.grid, names a refused job with the
+same `job_label`), so `python -m runners.train -m freq=20,7` is refused at once,
 naming job #1's value, instead of after job #0 has trained for hours. A job is refused
 here for what runners.train would refuse it at its start for (`checks.validate`, the
 seeds), except that a cuda device is looked for where the job runs, not here; and so are
@@ -34,13 +35,13 @@ def refusals(jobs: Sequence[Sequence[str]], compose: Callable[[list[str]], DictC
     launch log numbers them; [] when every job may start.
 
     `compose(job)` gives a job's whole config, its hydra node included (Hydra's
-    `config_loader.load_sweep_config`). `swept`: the keys whose values differ between jobs,
-    the only overrides a line names (all of them when None)."""
+    `config_loader.load_sweep_config`). `swept`: the keys whose overrides a line names
+    (default: those whose values differ between the jobs, `swept_keys`)."""
+    swept = swept_keys(jobs) if swept is None else swept
     lines = []
     owners: dict[Path, int] = {}
     for number, job in enumerate(jobs):
-        shown = [o for o in job if swept is None or _key(o) in swept] or list(job)
-        label = f"job #{number} ({' '.join(shown)})"
+        label = job_label(number, job, swept)
         try:
             cfg = compose(list(job))
             keys = {_key(o) for o in cfg.hydra.overrides.task}
@@ -59,11 +60,27 @@ def refusals(jobs: Sequence[Sequence[str]], compose: Callable[[list[str]], DictC
             continue
         for run in [folder] if seeds is None else pack_folders(folder, seeds)[1]:
             if run in owners:
-                lines.append(f"{label}: its run folder {run} is job #{owners[run]}'s too; give each job its own "
-                             f"(name the swept key in hydra.sweep.subdir)")
+                lines.append(f"{label}: its run folder {run} is job #{owners[run]}'s too; give each run its own "
+                             f"(name the swept key in hydra.sweep.subdir; no seed in two packs)")
             else:
                 owners[run] = number
     return lines
+
+
+def job_label(number: int, job: Sequence[str], swept: set[str] | None = None) -> str:
+    """`job #3 (freq=7 obs=delayed)`: Hydra's number of the job and its overrides of the
+    `swept` keys (all of them when None, or when it has none)."""
+    shown = [o for o in job if swept is None or _key(o) in swept] or list(job)
+    return f"job #{number} ({' '.join(shown)})"
+
+
+def swept_keys(jobs: Sequence[Sequence[str]]) -> set[str]:
+    """The keys whose overrides differ between jobs (a sweep's axes)."""
+    values: dict[str, set[str]] = {}
+    for job in jobs:
+        for override in job:
+            values.setdefault(_key(override), set()).add(override)
+    return {key for key, seen in values.items() if len(seen) > 1}
 
 
 def hydra_line(err: HydraException) -> str:

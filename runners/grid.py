@@ -7,7 +7,8 @@ Each line: status (done | partial <frames> | pending), the run folder, the pack 
 in (`pack seeds0-1-2-3-4`, `solo` for a job of one seed), the job's overrides. The jobs
 are those `python -m runners.train -m experiment=<name>` launches (Hydra's basic sweeper
 expansion of the experiment's hydra.sweeper.params and the overrides given); a packed
-job (seeds=[...]) is one line per member, in the member's own folder.
+job (seeds=[...]) is one line per member, in the member's own folder. A job the launch
+would refuse (a bad value, muscoord.sweep) is named in one `error:` line, exit code 2.
 """
 
 from __future__ import annotations
@@ -17,8 +18,11 @@ import csv
 import sys
 from pathlib import Path
 
+from hydra.errors import HydraException
+
 from muscoord.config import ConfigError
 from muscoord.grid import experiments, grid_jobs, grid_runs
+from muscoord.sweep import hydra_line
 
 
 def status(folder: Path) -> str:
@@ -45,6 +49,9 @@ def main(argv=None) -> None:
         runs = grid_runs(name, jobs, [o for o in args.overrides if o.lstrip("+~").startswith("hydra.")])
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    except HydraException as err:  # a config group option that does not exist, a bad override
+        print(f"error: {hydra_line(err)}", file=sys.stderr)
         sys.exit(2)
     counts = {"done": 0, "partial": 0, "pending": 0}
     for run in runs:

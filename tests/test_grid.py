@@ -97,8 +97,8 @@ def test_command_line_overrides_replace_swept_values():
     runs = grid_runs("smoke_grid", solo)
     assert {r.pack for r in runs} == {None}
     assert [r.folder for r in runs] == job_folders("smoke_grid", solo)
-    two = grid_jobs("smoke_grid", ["seeds=[3,4]", "total_frames=100"])
-    assert len(two) == 4 and all("seeds=[3,4]" in j and "total_frames=100" in j for j in two)
+    two = grid_jobs("smoke_grid", ["seeds=[3,4]", "total_frames=300"])
+    assert len(two) == 4 and all("seeds=[3,4]" in j and "total_frames=300" in j for j in two)
     assert {r.folder.name for r in grid_runs("smoke_grid", two)} == {"seed3", "seed4"}
     with pytest.raises(ConfigError, match="seed=3 given together"):
         grid_runs("smoke_grid", grid_jobs("smoke_grid", ["seed=3"]))
@@ -145,10 +145,18 @@ def test_grid_listing_cli(tmp_path):
 
 def test_grid_listing_cli_errors(tmp_path):
     both = run_cli(["runners.grid", "experiment=smoke_grid", "seed=3"], tmp_path)
-    assert both.returncode == 2 and both.stderr.startswith("error: seeds=[0, 1] and seed=3 given together")
+    assert both.returncode == 2, both.stderr
+    assert both.stderr.startswith("error: job #0 (controller=mc freq=20): seeds=[0, 1] and seed=3 given together")
     assert len(both.stderr.strip().splitlines()) == 1
     bad = run_cli(["runners.grid", "experiment=nope"], tmp_path)
     assert bad.returncode == 2 and "monoped_grid" in bad.stderr
+    # what the launch would refuse (muscoord.sweep), in one line and no traceback
+    seven = run_cli(["runners.grid", "experiment=smoke_grid", "freq=20,7", "--summary"], tmp_path)
+    assert seven.returncode == 2 and seven.stderr.startswith("error: job #1 (controller=mc freq=7): freq 7 Hz"), seven.stderr
+    option = run_cli(["runners.grid", "experiment=smoke_grid", "controller=xyz", "--summary"], tmp_path)
+    assert option.returncode == 2, option.stderr[-2000:]
+    assert option.stderr.strip().splitlines() == [
+        "error: In 'config': Could not find 'controller/xyz'; allowed: fi, fi200, fi300, fi600, fi900, mc, mo"]
 
 
 def test_mass_sensitivity_runs_are_3hz_nominal_and_apart():

@@ -8,6 +8,8 @@ function-local import is how a cycle hides), and the import graph has no cycle.
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -157,20 +159,15 @@ def test_the_rule_catches_an_upward_import_a_local_import_and_a_cycle(tmp_path):
     assert len(violations(root)) >= 4
 
 
-@pytest.mark.parametrize("module", ["muscoord.packing", "muscoord.grid"])
-def test_the_grid_planner_imports_no_torch(module):
-    """muscoord.packing (and so the grid planner) plans seeds and folders without torch."""
-    seen, todo = set(), [module]
-    edges = graph()
-    while todo:
-        m = todo.pop()
-        if m in seen or m not in edges:
-            continue
-        seen.add(m)
-        tree = ast.parse((PACKAGE.parent / Path(*m.split("."))).with_suffix(".py").read_text()
-                         if (PACKAGE.parent / Path(*m.split("."))).with_suffix(".py").exists()
-                         else (PACKAGE.parent / Path(*m.split(".")) / "__init__.py").read_text())
-        third = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
-        third |= {(n.module or "").split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and not n.level}
-        assert not third & {"torch", "torchrl", "tensordict"}, f"{m} imports {third & {'torch', 'torchrl', 'tensordict'}}"
-        todo += [t for t, _, _ in edges[m]]
+@pytest.mark.parametrize("code", ["import muscoord.packing", "import muscoord.grid", "import muscoord.sweep",
+                                  "import runners.grid; runners.grid.main(['experiment=smoke_grid', '--summary'])"])
+def test_the_grid_planner_loads_no_torch(code):
+    """muscoord.packing, the grid planner and a sweep's check plan seeds, folders and configs
+    without torch, TorchRL or MuJoCo (a grid listing, a refused sweep: about a second). Run
+    in a fresh process: checks.resolve_device's import of torch, inside the function, is
+    one the planner never calls."""
+    probe = f"{code}\nimport sys\nprint(sorted({{'torch', 'torchrl', 'tensordict', 'mujoco'}} & set(sys.modules)))"
+    done = subprocess.run([sys.executable, "-c", probe], cwd=PACKAGE.parent, capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().splitlines()[-1] == "[]", done.stdout

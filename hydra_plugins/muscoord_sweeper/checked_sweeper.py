@@ -27,8 +27,7 @@ class CheckedSweeper(BasicSweeper):
         parser = OverridesParser.create(config_loader=self.hydra_context.config_loader)
         overrides = parser.parse_overrides([*self._parse_config(), *arguments])
         jobs = [list(job) for batch in self.split_arguments(overrides, None) for job in batch]
-        swept = {o.key_or_group for o in overrides if o.is_sweep_override()}
-        lines = refusals(jobs, lambda job: self.hydra_context.config_loader.load_sweep_config(self.config, job), swept)
+        lines = refusals(jobs, lambda job: self.hydra_context.config_loader.load_sweep_config(self.config, job))
         if lines:
             for line in [*lines, refusal_summary(len(lines), len(jobs))]:
                 print(f"error: {line}", file=sys.stderr)
