@@ -41,7 +41,7 @@ from omegaconf import DictConfig, OmegaConf
 # (muscoord.train, ~5 s) load in `main` once the config's values have passed `validate`, so
 # that a bad value is refused in about a second.
 from muscoord.checks import LEGACY_LEARNER_KEYS, legacy_key_refusal, validate
-from muscoord.config import CONF_DIR, ConfigError
+from muscoord.config import CONF_DIR, ConfigError, group_options
 from muscoord.packing import command_line_seeds, pack_folders
 from muscoord.runlock import FolderInUse
 from muscoord.stopping import RunStopped
@@ -120,6 +120,32 @@ def refuse_legacy_keys(argv) -> None:
             sys.exit(EXIT_REFUSED)
 
 
+def refuse_unknown_options(argv) -> None:
+    """`controller=xyz`, `controller=null`, `~controller`: one line naming the group's options,
+    before Hydra composes (Hydra's own answer is a dozen lines or a traceback, exit code 1).
+    A sweep's values (`controller=mc,xyz`) are the sweeper's to check, Hydra's own groups
+    (`hydra/launcher=...`) Hydra's. `cell` and `experiment` default to none (conf/config.yaml)."""
+    optional = {key for entry in OmegaConf.load(CONF_DIR / "config.yaml").defaults if isinstance(entry, DictConfig)
+                for key, value in entry.items() if value is None}
+    for arg in argv:
+        key, eq, value = arg.lstrip("+~").partition("=")
+        if key == "hydra" or any(c in key for c in "/@") or any(c in value for c in ",()") \
+                or not (CONF_DIR / key).is_dir():
+            continue
+        options = ", ".join(group_options(key))
+        if arg.startswith("~") and key not in optional:
+            line = f"{arg}: every run needs a {key}, one of: {options}"
+        elif eq and value == "null":
+            line = (f"{key}=null: leave {key} out for none (its default)" if key in optional
+                    else f"{key}=null: every run needs a {key}, one of: {options}")
+        elif eq and value not in group_options(key):
+            line = f"unknown {key} {value!r}; allowed: {options}"
+        else:
+            continue
+        print(f"error: {line}", file=sys.stderr)
+        sys.exit(EXIT_REFUSED)
+
+
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
 def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
@@ -180,5 +206,6 @@ def register_sweeper() -> None:
 
 if __name__ == "__main__":
     refuse_legacy_keys(sys.argv[1:])
+    refuse_unknown_options(sys.argv[1:])
     register_sweeper()
     main()
