@@ -120,25 +120,32 @@ def refuse_legacy_keys(argv) -> None:
             sys.exit(EXIT_REFUSED)
 
 
+# Hydra's groups with options in conf/ too, and Hydra's own options of each
+HYDRA_GROUPS = {"hydra/launcher": ["basic"], "hydra/sweeper": ["basic"]}
+
+
 def refuse_unknown_options(argv) -> None:
     """`controller=xyz`, `controller=null`, `~controller`: one line naming the group's options,
     before Hydra composes (Hydra's own answer is a dozen lines or a traceback, exit code 1).
-    A sweep's values (`controller=mc,xyz`) are the sweeper's to check, Hydra's own groups
-    (`hydra/launcher=...`) Hydra's. `cell` and `experiment` default to none (conf/config.yaml)."""
+    A sweep's values (`controller=mc,xyz`) are the sweeper's to check; of Hydra's groups,
+    hydra/launcher and hydra/sweeper are checked here. `cell` and `experiment` default to
+    none (conf/config.yaml)."""
     optional = {key for entry in OmegaConf.load(CONF_DIR / "config.yaml").defaults if isinstance(entry, DictConfig)
                 for key, value in entry.items() if value is None}
     for arg in argv:
         key, eq, value = arg.lstrip("+~").partition("=")
-        if key == "hydra" or any(c in key for c in "/@") or any(c in value for c in ",()") \
-                or not (CONF_DIR / key).is_dir():
+        if key not in HYDRA_GROUPS and (key == "hydra" or any(c in key for c in "/@") or not (CONF_DIR / key).is_dir()):
             continue
-        options = ", ".join(group_options(key))
+        if any(c in value for c in ",()"):
+            continue
+        allowed = group_options(key) + HYDRA_GROUPS.get(key, [])
+        options = ", ".join(allowed)
         if arg.startswith("~") and key not in optional:
             line = f"{arg}: every run needs a {key}, one of: {options}"
         elif eq and value == "null":
             line = (f"{key}=null: leave {key} out for none (its default)" if key in optional
                     else f"{key}=null: every run needs a {key}, one of: {options}")
-        elif eq and value not in group_options(key):
+        elif eq and value not in allowed:
             line = f"unknown {key} {value!r}; allowed: {options}"
         else:
             continue

@@ -117,7 +117,8 @@ def test_bad_config_fails_at_start(tmp_path, args, words):
 
 @pytest.mark.parametrize("args", [["freq=7"], ["task=biped", "obs=partial"], ["seed=-1"], ["total_frames=50"],
                                   ["algo.precision=fp8"], ["algo.fast_loss=true"], ["seeds=[1,1]"],
-                                  ["controller=xyz"], ["obs=blind"], ["cell=null"], ["~controller"]])
+                                  ["controller=xyz"], ["obs=blind"], ["cell=null"], ["~controller"],
+                                  ["hydra/launcher=jobli"]])
 def test_a_bad_value_is_refused_before_torch_loads(tmp_path, args):
     """checks.validate runs before runners.train imports torch and the learners (~5 s): the
     refusal is one line within about a second. `-X importtime` lists every module imported."""
