@@ -6,6 +6,8 @@ aggregate and performance-profile figures, the final scores for rliable (scores.
 marl-eval (marl_eval.json), learning curves and the list of missing, failed,
 crashed-at-start and corrupt runs (metrics.csv frames that repeat or go back) into DIR
 (default <first dir>/report); DIR/README.md says how to read them. Exit code 2 when a folder is absent or holds no run.
+`--interim`: the full evaluations at budgets (budgets_at.md) also count unfinished runs, at
+the budgets they have passed, e.g. halfway through a 300k budget study.
 """
 
 from __future__ import annotations
@@ -21,9 +23,12 @@ def main(argv=None):
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("dirs", nargs="+", help="sweep or run folders to collect runs below")
     parser.add_argument("--out", default=None, help="report folder (default: <first dir>/report)")
+    parser.add_argument("--interim", action="store_true",
+                        help="budgets_at.md/.csv also count unfinished runs' results_at/ evaluations (the budgets "
+                             "they have passed), said at the page's top; the rest counts finished runs only")
     args = parser.parse_args(argv)
     try:
-        summary = build_report(args.dirs, args.out)
+        summary = build_report(args.dirs, args.out, interim=args.interim)
     except NoRunsError as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)

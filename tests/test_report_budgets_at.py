@@ -240,3 +240,32 @@ def test_runs_without_results_at_change_nothing(tmp_path):
         shutil.rmtree(run.path / "results_at")
     build_report([tmp_path / "runs"], tmp_path / "at")
     assert {p.name for p in (tmp_path / "at").iterdir()} == plain
+
+
+def test_interim_counts_unfinished_runs_at_the_budgets_they_passed(tmp_path):
+    """A run without results.json (killed) with results_at/100.json and 200.json: not counted by default
+    (its numbers at 300 are to come), counted at 100 and 200 with --interim, which every
+    other file ignores and the page and README say at their top."""
+    for seed in OFFSET:
+        write_run(tmp_path / "runs", "mc", seed)
+    OFFSET[3] = 0.3  # seed 3's levels: +0.3 on every value
+    try:
+        open_run = write_run(tmp_path / "runs", "mc", 3, budgets=(100, 200))
+    finally:
+        del OFFSET[3]
+    (open_run / "results.json").unlink()
+    build_report([tmp_path / "runs"], tmp_path / "final")
+    build_report([tmp_path / "runs"], tmp_path / "interim", interim=True)
+    final = {int(r["frames"]): r for r in rows_of(tmp_path / "final" / "budgets_at.csv")}
+    interim = {int(r["frames"]): r for r in rows_of(tmp_path / "interim" / "budgets_at.csv")}
+    assert [final[b]["seeds"] for b in BUDGETS] == ["3", "3", "3"]
+    assert [interim[b]["seeds"] for b in BUDGETS] == ["4", "4", "3"]
+    assert float(final[200]["success"]) == pytest.approx(85.0)                    # 80, 85, 90
+    assert float(interim[200]["success"]) == pytest.approx((80 + 85 + 90 + 110) / 4)
+    assert interim[300] == final[300]
+    page = (tmp_path / "interim" / "budgets_at.md").read_text()
+    assert "**Interim** (`runners.report --interim`): besides the finished runs, 1 unfinished run count" in page
+    assert "Interim" not in (tmp_path / "final" / "budgets_at.md").read_text()
+    assert "1 unfinished run count" in (tmp_path / "interim" / "README.md").read_text()
+    for name in ("tables.md", "success_rate.csv", "statistics.csv", "budget.csv"):
+        assert (tmp_path / "final" / name).read_bytes() == (tmp_path / "interim" / name).read_bytes(), name

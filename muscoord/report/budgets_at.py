@@ -1,6 +1,8 @@
 """The full evaluations at budgets (results_at/<frames>.json) -> budgets_at.md/.csv/.png/.pdf.
 
-Written only when a finished run has results_at/ entries (`Run.results_at`). Unlike
+Written only when a finished run has results_at/ entries (`Run.results_at`); with
+`interim` (`runners.report --interim`) an unfinished run's count too, at the budgets it has
+passed, and the page says so at its top. Unlike
 budget.py (the periodic evaluations of metrics.csv, eval.episodes episodes each), every
 point here is a full evaluation: eval.final_episodes fresh terrains, deterministic and
 stochastic policy, at each budget of eval.at_frames and at total_frames.
@@ -100,11 +102,18 @@ def _values(result: dict) -> dict[str, float | None]:
     return out
 
 
-def series(runs: list[Run]) -> dict[tuple, Series]:
-    """{(task, freq, obs, controller): Series} of the finished runs with results_at entries, in table order."""
+def counted(run: Run, interim: bool = False) -> bool:
+    """Whether a run's results_at entries count: a finished run's; with `interim`, an
+    unfinished one's too (each entry is a whole evaluation at a budget the run has passed)."""
+    return bool(run.results_at) and (run.finished or (interim and run.status == "unfinished"))
+
+
+def series(runs: list[Run], interim: bool = False) -> dict[tuple, Series]:
+    """{(task, freq, obs, controller): Series} of the runs with results_at entries that count
+    (`counted`: finished, and unfinished with `interim`), in table order."""
     out = {}
     for r in runs:
-        if not (r.finished and r.results_at):
+        if not counted(r, interim):
             continue
         s = out.setdefault(r.cell, Series(*r.cell))
         s.seed_of[str(r.path)] = int(r.seed)
@@ -231,9 +240,18 @@ def _row(s: Series) -> str:
     return f"| {grid.row_label(s.freq, s.obs)} | {grid.label(s.controller)}"
 
 
-def markdown(runs: list[Run]) -> str:
-    table = series(runs)
-    lines = ["# Full evaluations at budgets", ""] + definition_lines()
+def interim_line(runs: list[Run]) -> str:
+    """The warning at the top of an interim page, naming the unfinished runs counted."""
+    open_runs = [r for r in runs if counted(r, True) and not r.finished]
+    return (f"**Interim** (`runners.report --interim`): besides the finished runs, {len(open_runs)} unfinished "
+            f"run{'s' if len(open_runs) != 1 else ''} count at the budgets they have reached (their "
+            "results_at/ evaluations, each whole); their larger budgets are still to come, so n differs between "
+            "budgets and a cell's figures will change.")
+
+
+def markdown(runs: list[Run], interim: bool = False) -> str:
+    table = series(runs, interim)
+    lines = ["# Full evaluations at budgets", ""] + ([interim_line(runs), ""] if interim else []) + definition_lines()
     comparisons = learner_rows(table)
     for task in grid.tasks(runs):
         mine = [s for s in table.values() if s.task == task]
@@ -311,13 +329,13 @@ def fields() -> list[str]:
     return head + ["settled"]
 
 
-def write_csv(runs: list[Run], path: Path) -> None:
+def write_csv(runs: list[Run], path: Path, interim: bool = False) -> None:
     """budgets_at.csv: a row per cell x controller x budget; success in %; the change from the previous
     budget of the series (paired by seed) and, on the row of its largest budget, the settled flag."""
     with path.open("w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(fields())
-        for s in series(runs).values():
+        for s in series(runs, interim).values():
             flag = settled(s)[0]
             for i, frames in enumerate(s.budgets):
                 row = [s.task, s.freq, s.obs, s.controller, frames, s.seeds(frames)]
@@ -357,13 +375,13 @@ README_ROW = ("| `budgets_at.md`, `budgets_at.csv`, `budgets_at.png`, `.pdf` | o
               f"learners compared (`{LEARNERS_CSV}`) |")
 
 
-def write(runs: list[Run], out: Path) -> list[Path]:
-    """Write the budgets_at files into `out` when a finished run of `runs` has results_at entries, else
-    remove stale ones (of an earlier report into `out`); the paths written."""
-    table, comparisons = series(runs), []
+def write(runs: list[Run], out: Path, interim: bool = False) -> list[Path]:
+    """Write the budgets_at files into `out` when a run of `runs` that counts (`counted`) has
+    results_at entries, else remove stale ones (of an earlier report into `out`); the paths written."""
+    table, comparisons = series(runs, interim), []
     if table:
-        (out / FILES[0]).write_text(markdown(runs))
-        write_csv(runs, out / FILES[1])
+        (out / FILES[0]).write_text(markdown(runs, interim))
+        write_csv(runs, out / FILES[1], interim)
         budgets_at_figure.plot(table, out / "budgets_at")
         comparisons = learner_rows(table)
         if comparisons:
@@ -374,15 +392,16 @@ def write(runs: list[Run], out: Path) -> list[Path]:
     return [out / n for n in written]
 
 
-def readme_lines(runs: list[Run]) -> list[str]:
+def readme_lines(runs: list[Run], interim: bool = False) -> list[str]:
     """README's section on budgets_at.md ([] when it is not written)."""
-    table = series(runs)
+    table = series(runs, interim)
     if not table:
         return []
     flags = [settled(s)[0] for s in table.values()]
     budgets = sorted({b for s in table.values() for b in s.budgets})
     shown = ", ".join(map(str, budgets[:12])) + (", …" if len(budgets) > 12 else "")
-    return ["## Full evaluations at budgets (`budgets_at.md`)", "",
-            f"- {len(table)} cell x controller series with results_at/ evaluations at budgets {shown}; "
-            f"settled at the largest budget: {flags.count('yes')} yes, {flags.count('no')} no, "
-            f"{flags.count('n/a')} n/a (definition in budgets_at.md).", ""]
+    return (["## Full evaluations at budgets (`budgets_at.md`)", "",
+             f"- {len(table)} cell x controller series with results_at/ evaluations at budgets {shown}; "
+             f"settled at the largest budget: {flags.count('yes')} yes, {flags.count('no')} no, "
+             f"{flags.count('n/a')} n/a (definition in budgets_at.md)."]
+            + ([f"- {interim_line(runs)}"] if interim else []) + [""])
