@@ -26,11 +26,14 @@ def refused(jobs, experiment=None, swept=None):
         return refusals(jobs, lambda job: compose("config", overrides=[*head, *job], return_hydra_config=True), swept)
 
 
-def test_a_sweep_with_one_bad_job_is_refused_before_any_job_starts(tmp_path):
-    """freq=20,7: the 20 Hz job used to train to its end before freq=7 was refused."""
+@pytest.mark.parametrize("launcher", ["basic", "joblib"])
+def test_a_sweep_with_one_bad_job_is_refused_before_any_job_starts(tmp_path, launcher):
+    """freq=20,7: the 20 Hz job used to train to its end before freq=7 was refused (basic),
+    or to stop midway when the refused job ended the sweep (joblib)."""
     sweep = tmp_path / "sweep"
     proc = subprocess.run([sys.executable, "-X", "importtime", "-m", "runners.train", "-m", *TINY, "freq=20,7",
-                           f"hydra.sweep.dir={sweep}"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+                           f"hydra/launcher={launcher}", f"hydra.sweep.dir={sweep}"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2, proc.stderr[-3000:]
     errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]
     assert len(errors) == 2, proc.stderr[-3000:]
