@@ -65,7 +65,8 @@ def main(argv=None) -> None:
     if args.what != "step":  # env, train and profile measure their own fixed rows
         given = [f for f, v, d in (("--freq", args.freq, 3), ("--num-envs", args.num_envs, 1)) if v != d]
         if given:
-            parser.error(f"{' and '.join(given)} apply to `bench step` only; `bench {args.what}` measures fixed rows")
+            parser.error(f"{' and '.join(given)} {'apply' if len(given) > 1 else 'applies'} to `bench step` only; "
+                         f"`bench {args.what}` measures fixed rows")
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
           f"python {platform.python_version()}")
     ticks = cpu_ticks()

@@ -49,16 +49,24 @@ def check_writable(path: Path) -> None:
         raise ConfigError(f"cannot write {path} ({err.strerror or err}); {remedy}") from None
 
 
+def whole_number(key: str, value) -> int:
+    """`value` (a command-line string or a config int) as an int, or a ConfigError naming `key`."""
+    try:
+        return int(value)
+    except ValueError:
+        raise ConfigError(f"{key} must be a whole number, got {value!r}; e.g. {key}=3") from None
+
+
 def main(argv=None) -> dict:
     try:
         args = parse_key_values(sys.argv[1:] if argv is None else argv, ALLOWED, USAGE)
         run_dir = Path(args["run"])
         cfg, policy, frames = load_policy(run_dir, device=args.get("device", "cpu"))
-        episodes = int(args.get("episodes", cfg.eval.final_episodes))
+        episodes = whole_number("episodes", args.get("episodes", cfg.eval.final_episodes))
         terrain = args.get("terrain", "flat" if cfg.task.terrain.flat else "uneven")
         if terrain not in TERRAINS:
             raise ConfigError(f"unknown terrain {terrain!r}; allowed: {', '.join(TERRAINS)}")
-        seed = int(args.get("seed", eval_seeds(int(cfg.seed), int(cfg.eval.seed_offset)).evaluate))
+        seed = whole_number("seed", args.get("seed", eval_seeds(int(cfg.seed), int(cfg.eval.seed_offset)).evaluate))
         stochastic = str(args.get("stochastic", "false")).lower() in ("1", "true", "yes")
         if episodes < 1:
             raise ConfigError(f"episodes must be >= 1, got {episodes}")

@@ -50,8 +50,8 @@ def test_step_breakdown_parts_add_up():
 @pytest.mark.parametrize("argv,words", [(["step", "--freq", "7"], "does not divide"),
                                         (["step", "--num-envs", "0"], "num_envs must be"),
                                         (["env", "--repeats", "0"], "--repeats must be >= 1, got 0"),
-                                        (["env", "--freq", "7"], "--freq apply to `bench step` only"),
-                                        (["train", "--num-envs", "0"], "--num-envs apply to `bench step` only"),
+                                        (["env", "--freq", "7"], "--freq applies to `bench step` only"),
+                                        (["train", "--num-envs", "0"], "--num-envs applies to `bench step` only"),
                                         (["profile", "--threads", "0"], "--threads must be >= 1, got 0")])
 def test_bench_bad_input_is_an_error_not_a_trace(argv, words, capsys):
     from runners.bench import main

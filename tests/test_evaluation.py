@@ -148,6 +148,14 @@ def test_evaluate_output_whose_folder_is_a_file_or_absent(run_folder, monkeypatc
     assert "is a folder" in line
 
 
+def test_evaluate_names_a_value_that_is_no_whole_number(run_folder, monkeypatch, capsys):
+    """seed=abc used to say only "invalid literal for int() with base 10: 'abc'"."""
+    assert refused(monkeypatch, capsys, [f"run={run_folder}", "seed=abc"]) == \
+        "error: seed must be a whole number, got 'abc'; e.g. seed=3"
+    assert refused(monkeypatch, capsys, [f"run={run_folder}", "episodes=1.5"]).startswith(
+        "error: episodes must be a whole number, got '1.5'")
+
+
 def test_evaluate_writes_and_uses_its_own_seed(run_folder, capsys):
     from runners.evaluate import main
 
