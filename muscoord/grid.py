@@ -22,10 +22,9 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import OverrideType
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from muscoord.checks import validate
 from muscoord.config import CONF_DIR, ConfigError, group_options, load_group
-from muscoord.packing import command_line_seeds, pack_folders
-from muscoord.sweep import job_label, swept_keys
+from muscoord.packing import override_keys, pack_folders
+from muscoord.sweep import job_label, start_check, swept_keys
 
 
 @dataclass(frozen=True)
@@ -79,8 +78,7 @@ def grid_runs(experiment: str, jobs, hydra_overrides=()) -> list[Run]:
     for number, (job, cfg, sweep) in enumerate(_job_configs(experiment, jobs, hydra_overrides)):
         folder = _sweep_folder(cfg, sweep)
         try:
-            seeds = command_line_seeds(cfg, _keys(job))
-            validate(cfg, device_here=False)
+            seeds = start_check(cfg, override_keys(job))
         except ConfigError as err:
             raise ConfigError(f"{job_label(number, job, swept)}: {err}") from None
         if seeds is None:
@@ -89,11 +87,6 @@ def grid_runs(experiment: str, jobs, hydra_overrides=()) -> list[Run]:
         pack, members = pack_folders(folder, seeds)
         runs += [Run(tuple(job), seed, member, pack) for seed, member in zip(seeds, members)]
     return runs
-
-
-def _keys(job) -> set[str]:
-    """The keys a job sets (as runners.train.override_keys reads them)."""
-    return {o.split("=", 1)[0].lstrip("+~") for o in job}
 
 
 def _job_configs(experiment: str, jobs, hydra_overrides=()):

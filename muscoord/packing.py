@@ -61,6 +61,16 @@ def check_pack(cfg: DictConfig, seeds, run_dirs) -> tuple[list[int], list[Path]]
     return seeds, run_dirs
 
 
+def override_key(override: str) -> str:
+    """The key a command-line override sets: `seed=3`, `+seed=3` and `~seed` all name seed."""
+    return override.split("=", 1)[0].lstrip("+~")
+
+
+def override_keys(overrides) -> set[str]:
+    """The keys a job's overrides set (Hydra's hydra.overrides.task): command_line_seeds's second argument."""
+    return {override_key(o) for o in overrides}
+
+
 def command_line_seeds(cfg: DictConfig, override_keys) -> list[int] | None:
     """The seeds of `seeds=[...]` (runners.train), None for a solo run (seeds: null), or
     ConfigError: a bad list (empty, repeated, not integers) or seeds together with `seed=`."""

@@ -26,7 +26,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from muscoord.checks import validate
 from muscoord.config import ConfigError
-from muscoord.packing import command_line_seeds, pack_folders
+from muscoord.packing import command_line_seeds, override_key, override_keys, pack_folders
 
 
 def refusals(jobs: Sequence[Sequence[str]], compose: Callable[[list[str]], DictConfig],
@@ -44,12 +44,11 @@ def refusals(jobs: Sequence[Sequence[str]], compose: Callable[[list[str]], DictC
         label = job_label(number, job, swept)
         try:
             cfg = compose(list(job))
-            keys = {_key(o) for o in cfg.hydra.overrides.task}
+            keys = override_keys(cfg.hydra.overrides.task)
             folder = _job_folder(cfg)
             with open_dict(cfg):
                 del cfg["hydra"]
-            seeds = command_line_seeds(cfg, keys)
-            validate(cfg, device_here=False)
+            seeds = start_check(cfg, keys)
         except ConfigError as err:
             lines.append(f"{label}: {err}")
             continue
@@ -67,10 +66,19 @@ def refusals(jobs: Sequence[Sequence[str]], compose: Callable[[list[str]], DictC
     return lines
 
 
+def start_check(cfg: DictConfig, keys: set[str]) -> list[int] | None:
+    """What runners.train checks at a job's start, but for a cuda device's presence: its
+    seeds (None for a solo job), or ConfigError. `cfg` without its hydra node, `keys` the
+    keys its overrides set (muscoord.packing.override_keys)."""
+    seeds = command_line_seeds(cfg, keys)
+    validate(cfg, device_here=False)
+    return seeds
+
+
 def job_label(number: int, job: Sequence[str], swept: set[str] | None = None) -> str:
     """`job #3 (freq=7 obs=delayed)`: Hydra's number of the job and its overrides of the
     `swept` keys (all of them when None, or when it has none)."""
-    shown = [o for o in job if swept is None or _key(o) in swept] or list(job)
+    shown = [o for o in job if swept is None or override_key(o) in swept] or list(job)
     return f"job #{number} ({' '.join(shown)})"
 
 
@@ -79,7 +87,7 @@ def swept_keys(jobs: Sequence[Sequence[str]]) -> set[str]:
     values: dict[str, set[str]] = {}
     for job in jobs:
         for override in job:
-            values.setdefault(_key(override), set()).add(override)
+            values.setdefault(override_key(override), set()).add(override)
     return {key for key, seen in values.items() if len(seen) > 1}
 
 
@@ -97,12 +105,6 @@ def hydra_line(err: HydraException) -> str:
             options.append(line)
         out += f"; allowed: {', '.join(options)}"
     return out + "".join(f"; {line}" for line in lines[1:] if line.startswith("To append"))
-
-
-def _key(override: str) -> str:
-    """The key an override sets (`seed=3`, `+seed=3` and `~seed` all name seed), as
-    runners.train.override_keys reads it."""
-    return override.split("=", 1)[0].lstrip("+~")
 
 
 def _job_folder(cfg: DictConfig) -> Path | None:

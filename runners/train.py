@@ -41,8 +41,8 @@ from omegaconf import DictConfig, OmegaConf
 # (muscoord.train, ~5 s) load in `main` once the config's values have passed `validate`, so
 # that a bad value is refused in about a second.
 from muscoord.checks import LEGACY_LEARNER_KEYS, legacy_key_refusal, validate
-from muscoord.config import CONF_DIR, ConfigError, group_options
-from muscoord.packing import command_line_seeds, pack_folders
+from muscoord.config import CONF_DIR, ConfigError, check_choice, group_options
+from muscoord.packing import command_line_seeds, override_keys, pack_folders
 from muscoord.runlock import FolderInUse
 from muscoord.stopping import RunStopped
 
@@ -70,11 +70,6 @@ def write_hydra_copy(cfg: DictConfig, run_dir: Path) -> None:
     (folder / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
     (folder / "hydra.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create({"hydra": hydra_cfg})))
     (folder / "overrides.yaml").write_text(OmegaConf.to_yaml(hydra_cfg.overrides.task))
-
-
-def override_keys(hydra_cfg) -> set[str]:
-    """The keys set on the command line (`seed=3`, `+seed=3` and `~seed` all name seed)."""
-    return {o.split("=", 1)[0].lstrip("+~") for o in hydra_cfg.overrides.task}
 
 
 def train_pack(cfg: DictConfig, seeds: list[int], run_dir: Path) -> tuple[list[Path], list[dict]]:
@@ -134,23 +129,22 @@ def refuse_unknown_options(argv) -> None:
                 for key, value in entry.items() if value is None}
     for arg in argv:
         key, eq, value = arg.lstrip("+~").partition("=")
-        if key not in HYDRA_GROUPS and (key == "hydra" or any(c in key for c in "/@") or not (CONF_DIR / key).is_dir()):
-            continue
-        if any(c in value for c in ",()"):
+        ours = "/" not in key and "@" not in key and key != "hydra" and (CONF_DIR / key).is_dir()
+        if not (ours or key in HYDRA_GROUPS) or any(c in value for c in ",()"):
             continue
         allowed = group_options(key) + HYDRA_GROUPS.get(key, [])
         options = ", ".join(allowed)
-        if arg.startswith("~") and key not in optional:
-            line = f"{arg}: every run needs a {key}, one of: {options}"
-        elif eq and value == "null":
-            line = (f"{key}=null: leave {key} out for none (its default)" if key in optional
-                    else f"{key}=null: every run needs a {key}, one of: {options}")
-        elif eq and value not in allowed:
-            line = f"unknown {key} {value!r}; allowed: {options}"
-        else:
-            continue
-        print(f"error: {line}", file=sys.stderr)
-        sys.exit(EXIT_REFUSED)
+        try:
+            if arg.startswith("~") and key not in optional:
+                raise ConfigError(f"{arg}: every run needs a {key}, one of: {options}")
+            if eq and value == "null":
+                raise ConfigError(f"{key}=null: leave {key} out for none (its default)" if key in optional
+                                  else f"{key}=null: every run needs a {key}, one of: {options}")
+            if eq:
+                check_choice(key, value, allowed)
+        except ConfigError as err:
+            print(f"error: {err}", file=sys.stderr)
+            sys.exit(EXIT_REFUSED)
 
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
@@ -158,7 +152,7 @@ def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
     run_dir = Path(hydra_cfg.runtime.output_dir)
     try:  # the seeds and the config's own values, before the learners load
-        seeds = command_line_seeds(cfg, override_keys(hydra_cfg))
+        seeds = command_line_seeds(cfg, override_keys(hydra_cfg.overrides.task))
         validate(cfg)  # muscoord.train validates every member again, beside its folder's checks
     except ConfigError as err:
         remove_if_empty(run_dir)

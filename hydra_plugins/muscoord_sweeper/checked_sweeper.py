@@ -23,6 +23,8 @@ EXIT_REFUSED = 2  # runners.train's code for a refused config
 
 
 class CheckedSweeper(BasicSweeper):
+    _checked = False  # set once `sweep` has composed and checked every job
+
     def sweep(self, arguments: List[str]) -> Any:
         parser = OverridesParser.create(config_loader=self.hydra_context.config_loader)
         overrides = parser.parse_overrides([*self._parse_config(), *arguments])
@@ -36,5 +38,5 @@ class CheckedSweeper(BasicSweeper):
         return super().sweep(arguments)
 
     def validate_batch_is_legal(self, batch: Sequence[Sequence[str]]) -> None:
-        if not getattr(self, "_checked", False):  # every job was composed and checked in `sweep`
+        if not self._checked:
             super().validate_batch_is_legal(batch)
