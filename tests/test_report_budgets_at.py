@@ -10,7 +10,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from muscoord.report import build_report, find_runs
-from muscoord.report.budgets_at import FILES, LEARNERS_CSV, Series, settled
+from muscoord.report.budgets_at import FILES, LEARNERS_CSV, Margins, Series, settled
 
 BUDGETS = (100, 200, 300)
 # (controller, algo): {budget: (success, normalized return)} of seed 0; seed s adds OFFSET[s] to both
@@ -123,16 +123,17 @@ def test_settled_flag(report):
     root, _ = report
     rows = {(r["controller"], int(r["frames"])): r for r in rows_of(root / "out" / "budgets_at.csv")}
     mc, fi = rows[("mc", 300)], rows[("fi300", 300)]
-    assert mc["settled"] == "yes"                                        # equal values at 200 and 300
+    assert mc["settled"] == "settled"                                    # equal values at 200 and 300
     assert float(mc["success_change"]) == 0.0 and float(mc["success_change_ci_low"]) == 0.0
     assert float(mc["normalized_return_change_ci_high"]) == 0.0
-    assert fi["settled"] == "no"                                         # +30 pp, +0.25 for every seed
+    assert fi["settled"] == "rising"                                     # +30 pp, +0.25 for every seed
     assert float(fi["success_change"]) == pytest.approx(30.0) and float(fi["success_change_ci_low"]) > 0
     assert float(fi["normalized_return_change"]) == pytest.approx(0.25) and fi["normalized_return_change_n"] == "3"
     assert rows[("mc", 200)]["settled"] == ""                            # only on the largest budget's row
     text = (root / "out" / "budgets_at.md").read_text()
-    assert "| 3 Hz nominal | MC | 200 → 300 | yes | +0.0 [0.0, 0.0] (n 3) | +0.000 [0.000, 0.000] (n 3) |" in text
-    assert "| 3 Hz nominal | FI300 | 200 → 300 | no | +30.0 [30.0, 30.0] (n 3) |" in text
+    assert ("| 3 Hz nominal | MC | 200 → 300 | settled | +0.0 [0.0, 0.0] (n 3): settled "
+            "| +0.000 [0.000, 0.000] (n 3): settled |") in text
+    assert "| 3 Hz nominal | FI300 | 200 → 300 | rising | +30.0 [30.0, 30.0] (n 3): rising |" in text
 
 
 def test_settled_is_na_with_one_budget_or_one_paired_seed():
@@ -145,8 +146,40 @@ def test_settled_is_na_with_one_budget_or_one_paired_seed():
     assert flag == "n/a" and changes["success"].n == 1 and changes["success"].low is None
     mixed = Series("monoped", 3, "nominal", "mc", {
         200: {"a": {"success": 50.0, "normalized_return": 0.5}, "b": {"success": 60.0, "normalized_return": 0.5}},
-        300: {"a": {"success": 55.0, "normalized_return": 0.5}, "b": {"success": 55.0, "normalized_return": 0.5}}})
-    assert settled(mixed)[0] == "yes"                                    # changes +5 and -5: the CI holds 0
+        300: {"a": {"success": 60.0, "normalized_return": 0.5}, "b": {"success": 50.0, "normalized_return": 0.5}}})
+    assert settled(mixed)[0] == "not yet known"                          # changes +10 and -10: holds 0, too wide
+
+
+def _series(changes_success, changes_return, before=(50.0, 0.5)):
+    """Seeds a, b, ... at two budgets: the second budget's values are the first's plus each seed's change."""
+    runs = [chr(ord("a") + i) for i in range(len(changes_success))]
+    first = {r: {"success": before[0] + 3.0 * i, "normalized_return": before[1] + 0.01 * i}
+             for i, r in enumerate(runs)}
+    second = {r: {"success": first[r]["success"] + ds, "normalized_return": first[r]["normalized_return"] + dr}
+              for r, ds, dr in zip(runs, changes_success, changes_return)}
+    return Series("monoped", 5, "substituted", "mc", {100000: first, 200000: second})
+
+
+def test_settled_is_an_equivalence_test_with_four_states():
+    """Settled only where the change's CI lies inside the margins; a CI that holds 0 but is wide is not yet known."""
+    tight_flat = _series([-1.0, 0.5, 1.0, -0.5, 0.0], [0.005, -0.004, 0.0, 0.002, -0.003])
+    noisy_flat = _series([-30.0, 25.0, 10.0, -20.0, 15.0], [-0.15, 0.12, 0.05, -0.10, 0.08])
+    rising = _series([20.0, 30.0, 25.0, 35.0, 22.0], [0.10, 0.15, 0.12, 0.18, 0.11])
+    falling = _series([-20.0, -30.0, -25.0, -35.0, -22.0], [-0.10, -0.15, -0.12, -0.18, -0.11])
+    flags = {name: settled(s)[0] for name, s in
+             [("tight flat", tight_flat), ("noisy flat", noisy_flat), ("rising", rising), ("falling", falling)]}
+    assert flags == {"tight flat": "settled", "noisy flat": "not yet known", "rising": "rising", "falling": "falling"}
+    # the noisy series' CI holds 0: the old rule called it settled; it is wider than the margins
+    _, changes = settled(noisy_flat)
+    assert changes["success"].low < 0 < changes["success"].high and changes["success"].high > 5.0
+    # margins decide: the tight series is not settled within ±0.5 points, the noisy one is within ±40 and ±0.2
+    assert settled(tight_flat, Margins(success=0.5))[0] == "not yet known"
+    assert settled(noisy_flat, Margins(success=40.0, normalized_return=0.2))[0] == "settled"
+    # one metric inside its margin, the other rising: rising; success rising and return falling: not yet known
+    assert settled(_series([0.0] * 5, [0.10, 0.15, 0.12, 0.18, 0.11]))[0] == "rising"
+    assert settled(_series([20.0, 30.0, 25.0, 35.0, 22.0], [-0.10, -0.15, -0.12, -0.18, -0.11]))[0] == "not yet known"
+    with pytest.raises(ValueError, match="margin for success must be a positive number, got 0"):
+        Margins(success=0)
 
 
 def test_learner_comparison(report):
@@ -186,9 +219,10 @@ def test_page_states_its_definitions_and_links(report):
     root, _ = report
     out = root / "out"
     text = (out / "budgets_at.md").read_text()
-    assert "settled at its largest budget B_k if the mean change from B_{k-1} to B_k (paired by seed" in text
-    assert "holds 0, for success rate and for normalized return" in text
-    assert "fewer than 2 paired seeds: n/a" in text
+    assert "**Settled** is an equivalence test at a cell x controller's largest budget B_k" in text
+    assert "reads *settled* when the CI lies inside ±margin (success ±5 points, normalized return ±0.03" in text
+    assert "*not yet known* when it holds 0 but is wider than the margin" in text
+    assert "fewer than 2 paired seeds" in text
     assert "Unlike `budget.md` (the periodic evaluations during training in metrics.csv" in text
     assert "eval.final_episodes fresh terrains per budget (100 by default)" in text
     assert "| 3 Hz nominal | MC | 200 | 3 | 85.0 [" in text
@@ -196,7 +230,7 @@ def test_page_states_its_definitions_and_links(report):
     assert "| 3 Hz nominal | MC (SB3) | 300 | 3 | 55.0 [" in text
     readme = (out / "README.md").read_text()
     assert "## Full evaluations at budgets (`budgets_at.md`)" in readme
-    assert "3 cell x controller series" in readme and "1 yes, 2 no, 0 n/a" in readme
+    assert "3 cell x controller series" in readme and "1 settled, 2 rising, 0 falling, 0 not yet known, 0 n/a" in readme
     assert "| `budgets_at.md`, `budgets_at.csv`" in readme
     png = (out / "budgets_at.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000

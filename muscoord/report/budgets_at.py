@@ -13,10 +13,15 @@ percentile seed-bootstrap CI (stats.py; >= 2 seeds) and n seeds, for success rat
 normalized return (deterministic; in the csv also stochastic success, stochastic return
 and forward speed).
 
-Settled (per cell x controller, `settled`): at its largest budget B_k when, for success rate
-and for normalized return, the mean change from B_{k-1} to B_k, paired by seed over the seeds
-that have both, has a 95 % bootstrap CI that holds 0: "yes"; "no" when either CI leaves
-out 0; "n/a" with fewer than two budgets or fewer than 2 paired seeds.
+Settled (per cell x controller, `settled`), an equivalence test at its largest budget B_k: per
+metric (success rate, normalized return) the mean change from B_{k-1} to B_k, paired by seed over
+the seeds that have both, with its 95 % bootstrap CI, reads "settled" when the CI lies inside
+±margin (Margins: 5 points, 0.03 by default), else "rising" when it lies above 0, "falling" when
+below 0, and "not yet known" when it holds 0 but is wider than the margin. The cell's flag is
+"settled" when both metrics are; "rising" / "falling" when a metric is and none goes the other
+way; "not yet known" otherwise; "n/a" with fewer than two budgets or fewer than 2 paired seeds.
+A noisy cell is no longer "settled" for want of evidence: only a CI narrow enough to rule out a
+change larger than the margin is.
 
 Learners (`learner_rows`): where the default learner (sac, TorchRL's SAC) and another
 (sb3_sac) share a cell, controller and budget: each one's mean (n seeds) and the difference
@@ -138,16 +143,60 @@ def change(s: Series, before: int, after: int, metric: str) -> Change | None:
     return None if not diffs else Change(*_mean_ci(diffs), len(diffs))
 
 
-def settled(s: Series) -> tuple[str, dict[str, Change | None]]:
-    """("yes" | "no" | "n/a", {metric: change from the second largest budget to the largest})."""
+SETTLED, RISING, FALLING, UNKNOWN, NA = "settled", "rising", "falling", "not yet known", "n/a"
+FLAGS = (SETTLED, RISING, FALLING, UNKNOWN, NA)
+
+
+@dataclass(frozen=True)
+class Margins:
+    """How small a change counts as none: success in percentage points, normalized return in its units."""
+
+    success: float = 5.0
+    normalized_return: float = 0.03
+
+    def __post_init__(self):
+        for name in SHOWN:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and value > 0 and np.isfinite(value)):
+                raise ValueError(f"the settled margin for {name} must be a positive number, got {value!r}")
+
+    def of(self, metric: str) -> float:
+        return float(getattr(self, metric))
+
+
+def change_flag(c: Change | None, margin: float) -> str:
+    """One metric's change B_{k-1} -> B_k: SETTLED (95 % CI inside ±margin), RISING (CI above 0),
+    FALLING (CI below 0), UNKNOWN (CI holds 0, wider than the margin), NA (no CI: < 2 paired seeds)."""
+    if c is None or c.low is None:
+        return NA
+    if -margin <= c.low and c.high <= margin:
+        return SETTLED
+    if c.low > 0.0:
+        return RISING
+    if c.high < 0.0:
+        return FALLING
+    return UNKNOWN
+
+
+def combined_flag(flags: list[str]) -> str:
+    """The cell's flag from its metrics' flags (change_flag)."""
+    if NA in flags:
+        return NA
+    if all(f == SETTLED for f in flags):
+        return SETTLED
+    for way, other in ((RISING, FALLING), (FALLING, RISING)):
+        if way in flags and other not in flags:
+            return way
+    return UNKNOWN
+
+
+def settled(s: Series, margins: Margins = Margins()) -> tuple[str, dict[str, Change | None]]:
+    """(one of FLAGS, {metric: change from the second largest budget to the largest})."""
     if len(s.budgets) < 2:
-        return "n/a", {m: None for m in SHOWN}
+        return NA, {m: None for m in SHOWN}
     before, after = s.budgets[-2:]
     changes = {m: change(s, before, after, m) for m in SHOWN}
-    held = [None if c is None else c.holds_zero for c in changes.values()]
-    if False in held:
-        return "no", changes
-    return ("n/a" if None in held else "yes"), changes
+    return combined_flag([change_flag(changes[m], margins.of(m)) for m in SHOWN]), changes
 
 
 @dataclass
@@ -218,22 +267,32 @@ def show(s: Stat | Change | None, digits: int, signed: bool = False) -> str:
     return text if s.low is None else f"{text} [{_f(s.low, digits)}, {_f(s.high, digits)}]"
 
 
-def _change_cell(c: Change | None, digits: int) -> str:
-    return DASH if c is None else f"{show(c, digits, signed=True)} (n {c.n})"
+def _change_cell(c: Change | None, digits: int, margin: float) -> str:
+    """'+1.2 [-0.4, +2.9] (n 5): settled': the change, its CI, paired seeds and the metric's own flag."""
+    return DASH if c is None else f"{show(c, digits, signed=True)} (n {c.n}): {change_flag(c, margin)}"
 
 
-def definition_lines() -> list[str]:
+def _g(x: float) -> str:
+    return f"{x:g}"
+
+
+def definition_lines(margins: Margins = Margins()) -> list[str]:
     return [DIFFERS, "",
             "Per cell and controller (another learner's controller is a column of its own), at each budget "
             "(frames) that at least one finished seed has: mean over seeds [95 % percentile seed-bootstrap CI, "
             f"{stats.REPS} resamples, fixed seed; only with >= 2 seeds], n seeds. Success rate in %, normalized "
             "return = return / upper bound (1.0 is the bound); deterministic policy (stochastic in budgets_at.csv).",
             "",
-            "**Settled**: a cell x controller is settled at its largest budget B_k if the mean change from "
-            "B_{k-1} to B_k (paired by seed over the seeds that have both) has a 95 % bootstrap CI that holds 0, "
-            "for success rate and for normalized return: yes; no if either CI leaves out 0; with fewer than two "
-            "budgets or fewer than 2 paired seeds: n/a. Few seeds give narrow percentile CIs: a yes says no "
-            "change was seen, not that there is none.", ""]
+            "**Settled** is an equivalence test at a cell x controller's largest budget B_k. Per metric, the mean "
+            "change from B_{k-1} to B_k (paired by seed over the seeds that have both) with its 95 % bootstrap CI "
+            f"reads *{SETTLED}* when the CI lies inside ±margin (success ±{_g(margins.success)} points, normalized "
+            f"return ±{_g(margins.normalized_return)}; `runners.report --margin-success/--margin-return`), "
+            f"*{RISING}* when it lies above 0, *{FALLING}* when below 0, and *{UNKNOWN}* when it holds 0 but "
+            f"is wider than the margin. The cell is *{SETTLED}* when both metrics are, *{RISING}* or *{FALLING}* "
+            f"when a metric is and none goes the other way, else *{UNKNOWN}*; *{NA}* with fewer than two "
+            "budgets or fewer than 2 paired seeds. A CI that holds 0 is not a plateau: only one narrow enough to "
+            "rule out a change larger than the margin is. Few seeds give narrow percentile CIs, so read a "
+            "settled flag from 3 seeds with care.", ""]
 
 
 def _row(s: Series) -> str:
@@ -249,9 +308,9 @@ def interim_line(runs: list[Run]) -> str:
             "budgets and a cell's figures will change.")
 
 
-def markdown(runs: list[Run], interim: bool = False) -> str:
+def markdown(runs: list[Run], interim: bool = False, margins: Margins = Margins()) -> str:
     table = series(runs, interim)
-    lines = ["# Full evaluations at budgets", ""] + ([interim_line(runs), ""] if interim else []) + definition_lines()
+    lines = ["# Full evaluations at budgets", ""] + ([interim_line(runs), ""] if interim else []) + definition_lines(margins)
     comparisons = learner_rows(table)
     for task in grid.tasks(runs):
         mine = [s for s in table.values() if s.task == task]
@@ -268,10 +327,10 @@ def markdown(runs: list[Run], interim: bool = False) -> str:
                   "| freq condition | controller | budgets | settled | Δ success (pp) B_{k-1} → B_k (n paired) "
                   "| Δ normalized return (n paired) |", "|---|---|---|---|---|---|"]
         for s in mine:
-            flag, changes = settled(s)
+            flag, changes = settled(s, margins)
             budgets = " → ".join(map(str, s.budgets[-2:])) if len(s.budgets) > 1 else str(s.budgets[0])
             lines.append(f"{_row(s)} | {budgets} | {flag} | "
-                         + " | ".join(_change_cell(changes[m], DIGITS[m]) for m in SHOWN) + " |")
+                         + " | ".join(_change_cell(changes[m], DIGITS[m], margins.of(m)) for m in SHOWN) + " |")
         lines.append("")
         theirs = [c for c in comparisons if c.task == task]
         for versus in dict.fromkeys(c.versus for c in theirs):
@@ -329,14 +388,14 @@ def fields() -> list[str]:
     return head + ["settled"]
 
 
-def write_csv(runs: list[Run], path: Path, interim: bool = False) -> None:
+def write_csv(runs: list[Run], path: Path, interim: bool = False, margins: Margins = Margins()) -> None:
     """budgets_at.csv: a row per cell x controller x budget; success in %; the change from the previous
     budget of the series (paired by seed) and, on the row of its largest budget, the settled flag."""
     with path.open("w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(fields())
         for s in series(runs, interim).values():
-            flag = settled(s)[0]
+            flag = settled(s, margins)[0]
             for i, frames in enumerate(s.budgets):
                 row = [s.task, s.freq, s.obs, s.controller, frames, s.seeds(frames)]
                 for m in METRICS:
@@ -375,13 +434,13 @@ README_ROW = ("| `budgets_at.md`, `budgets_at.csv`, `budgets_at.png`, `.pdf` | o
               f"learners compared (`{LEARNERS_CSV}`) |")
 
 
-def write(runs: list[Run], out: Path, interim: bool = False) -> list[Path]:
+def write(runs: list[Run], out: Path, interim: bool = False, margins: Margins = Margins()) -> list[Path]:
     """Write the budgets_at files into `out` when a run of `runs` that counts (`counted`) has
     results_at entries, else remove stale ones (of an earlier report into `out`); the paths written."""
     table, comparisons = series(runs, interim), []
     if table:
-        (out / FILES[0]).write_text(markdown(runs, interim))
-        write_csv(runs, out / FILES[1], interim)
+        (out / FILES[0]).write_text(markdown(runs, interim, margins))
+        write_csv(runs, out / FILES[1], interim, margins)
         budgets_at_figure.plot(table, out / "budgets_at")
         comparisons = learner_rows(table)
         if comparisons:
@@ -392,16 +451,17 @@ def write(runs: list[Run], out: Path, interim: bool = False) -> list[Path]:
     return [out / n for n in written]
 
 
-def readme_lines(runs: list[Run], interim: bool = False) -> list[str]:
+def readme_lines(runs: list[Run], interim: bool = False, margins: Margins = Margins()) -> list[str]:
     """README's section on budgets_at.md ([] when it is not written)."""
     table = series(runs, interim)
     if not table:
         return []
-    flags = [settled(s)[0] for s in table.values()]
+    flags = [settled(s, margins)[0] for s in table.values()]
     budgets = sorted({b for s in table.values() for b in s.budgets})
     shown = ", ".join(map(str, budgets[:12])) + (", …" if len(budgets) > 12 else "")
     return (["## Full evaluations at budgets (`budgets_at.md`)", "",
              f"- {len(table)} cell x controller series with results_at/ evaluations at budgets {shown}; "
-             f"settled at the largest budget: {flags.count('yes')} yes, {flags.count('no')} no, "
-             f"{flags.count('n/a')} n/a (definition in budgets_at.md)."]
+             "at the largest budget: " + ", ".join(f"{flags.count(f)} {f}" for f in FLAGS)
+             + f" (an equivalence test with margins ±{_g(margins.success)} points and "
+             f"±{_g(margins.normalized_return)}; definition in budgets_at.md)."]
             + ([f"- {interim_line(runs)}"] if interim else []) + [""])

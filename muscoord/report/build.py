@@ -182,7 +182,8 @@ def learner_lines(runs: list[Run]) -> list[str]:
 
 
 def readme(runs: list[Run], summary: Summary, dirs, main: list[Run] | None = None,
-           unknown: list[CrashedFolder] = (), interim: bool = False) -> str:
+           unknown: list[CrashedFolder] = (), interim: bool = False,
+           margins: budgets_at.Margins = budgets_at.Margins()) -> str:
     """README.md; the budgets_at rows and section only where budgets_at.md is written (main-body runs)."""
     main = runs if main is None else main
     lines = ["# Report", "", f"Runs collected below: {', '.join(f'`{d}`' for d in dirs)}", "",
@@ -191,7 +192,7 @@ def readme(runs: list[Run], summary: Summary, dirs, main: list[Run] | None = Non
     if notes:
         lines += ["## Bodies", ""] + [f"- {n}" for n in notes] + [""]
     lines += learner_lines(runs)
-    at_frames = budgets_at.readme_lines(main, interim)
+    at_frames = budgets_at.readme_lines(main, interim, margins)
     lines += at_frames
     open_runs = [r for r in runs if not r.finished]
     gaps = grid.missing_cells(main)
@@ -222,10 +223,12 @@ def readme(runs: list[Run], summary: Summary, dirs, main: list[Run] | None = Non
     return "\n".join(lines) + "\n" + text
 
 
-def build_report(dirs: list[str | Path], out: str | Path | None = None, interim: bool = False) -> Summary:
+def build_report(dirs: list[str | Path], out: str | Path | None = None, interim: bool = False,
+                 margins: budgets_at.Margins = budgets_at.Margins()) -> Summary:
     """Collect the runs below `dirs` and write the report into `out` (default <dirs[0]>/report).
     `interim`: the budgets_at page counts unfinished runs' results_at/ evaluations too; every
-    other table, statistic and figure counts finished runs only, as without it."""
+    other table, statistic and figure counts finished runs only, as without it. `margins`: how
+    small a change between the last two budgets counts as none (budgets_at's settled flag)."""
     runs, unknown = collect_all(dirs)
     out = Path(out) if out is not None else Path(dirs[0]) / "report"
     out.mkdir(parents=True, exist_ok=True)
@@ -246,7 +249,7 @@ def build_report(dirs: list[str | Path], out: str | Path | None = None, interim:
     (out / "statistics.md").write_text(robust.markdown(stat_rows))
     (out / "budget.md").write_text(budget.markdown(main))
     budget.write_csv(main, out / "budget.csv")
-    budgets_at.write(main, out, interim)
+    budgets_at.write(main, out, interim, margins)
     for task in grid.tasks(main):  # a corrupt run's frames are out of order: no curve of it
         curves.plot_task([r for r in main if r.task == task and r.corrupt is None], out / f"curves_{task}")
     mass.write(runs, out)
@@ -259,5 +262,5 @@ def build_report(dirs: list[str | Path], out: str | Path | None = None, interim:
         aggregate_figures.plot_intervals(aggregate_rows, final_scores, task, out / f"aggregates_{task}")
         aggregate_figures.plot_profiles(final_scores, task, out / f"profiles_{task}")
     (out / "missing.md").write_text(grid.missing_markdown(runs, main, unknown))
-    (out / "README.md").write_text(readme(runs, summary, dirs, main, unknown, interim))
+    (out / "README.md").write_text(readme(runs, summary, dirs, main, unknown, interim, margins))
     return summary
