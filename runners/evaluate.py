@@ -1,7 +1,8 @@
 """Re-evaluate a saved policy: `python -m runners.evaluate run=<run dir> [episodes=100]
 [terrain=uneven|flat] [seed=S] [stochastic=false] [policy=trained|random] [out=<file>]`.
 
-Loads <run dir>/config.yaml and checkpoint.pt, runs the deterministic policy (or the
+Loads <run dir>/config.yaml and checkpoint.pt (or, in a folder of an exported policy,
+`runners.fidelity publish`, config.yaml and policy.pt), runs the deterministic policy (or the
 stochastic one with stochastic=true) for `episodes` episodes on fresh terrain drawn
 from `seed` (default: the run's own evaluate seed, `muscoord.evaluation.eval_seeds`:
 terrain no training or evaluation episode of any run saw), and writes the fields of

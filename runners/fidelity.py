@@ -1,0 +1,129 @@
+"""The headline row beside the paper: train the fidelity run, publish it, rebuild its docs page.
+
+    python -m runners.fidelity train $HOME/muscoord-runs/fidelity     # start or resume, 2 cores, nice 19
+    python -m runners.fidelity publish $HOME/muscoord-runs/fidelity   # -> docs/data/fidelity/
+    python -m runners.fidelity page                                   # docs/fidelity.md + docs/img/fidelity.png
+
+`train RUNS [--dry-run]` runs experiment=fidelity into RUNS as two chains of
+`runners.train` at the lowest priority (nice 19), one torch thread each: MC to 1M frames;
+MO and FI300 to 300k, then both on to 1M (an extension). It trains or resumes every pack
+where it stopped, so the same command goes on after any stop; each chain's output is
+appended to RUNS.<chain>.log. SIGTERM or SIGINT is passed to the trainings (they checkpoint).
+
+`publish RUNS [--to DIR]` copies, per run below RUNS, its config.yaml, its full evaluations
+(results_at/<frames>.json and .episodes.csv) and its exported policy (policy.pt: the actor
+alone, of its latest checkpoint) into DIR (default docs/data/fidelity), at the run's relative
+path; never a checkpoint. `page [--from DIR] [--page FILE] [--figure PNG]` rebuilds the
+generated block of docs/fidelity.md (the paper's row beside ours at every whole budget, every
+seed, the settled flags, the computed conclusion) and its figure from DIR alone, so a fresh
+clone rebuilds the page without the run folders. An exported policy scores as a run does:
+`python -m runners.evaluate run=docs/data/fidelity/monoped/substituted/5hz/mc/seed0 out=/tmp/e.json`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+from muscoord.config import ConfigError
+from muscoord.report import fidelity
+from muscoord.report.budgets_at import Margins
+
+ROOT = Path(__file__).resolve().parent.parent
+PUBLISHED = ROOT / "docs" / "data" / "fidelity"
+PAGE = ROOT / "docs" / "fidelity.md"
+FIGURE = ROOT / "docs" / "img" / "fidelity.png"
+
+
+def chains(runs: Path) -> dict[str, list[list[str]]]:
+    """{chain name: its runners.train commands, run one after another}: the fidelity run's plan."""
+    train = [sys.executable, "-m", "runners.train", "-m", "experiment=fidelity"]
+    common = ["logger=none", "progress=false", "algo.num_threads=1", f"hydra.sweep.dir={runs}"]
+    return {"mc": [train + ["controller=mc"] + common],
+            "mo_fi300": [train + ["controller=mo,fi300", "total_frames=300000"] + common,
+                         train + ["controller=mo,fi300"] + common]}
+
+
+def run_chains(runs: Path) -> int:
+    """Run `chains(runs)` side by side at nice 19; the largest exit code of the commands run."""
+    runs.mkdir(parents=True, exist_ok=True)
+    children: list[subprocess.Popen] = []
+    codes: list[int] = []
+    stopping = threading.Event()
+
+    def chain(name: str, commands: list[list[str]]) -> None:
+        with open(f"{runs}.{name}.log", "a") as log:
+            for command in commands:
+                if stopping.is_set():
+                    return
+                child = subprocess.Popen(command, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
+                                         preexec_fn=lambda: os.nice(19))
+                children.append(child)
+                codes.append(child.wait())
+                if codes[-1] != 0:
+                    return
+
+    def stop(signum, _frame) -> None:
+        stopping.set()
+        for child in children:
+            if child.poll() is None:
+                child.send_signal(signum)
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    threads = [threading.Thread(target=chain, args=item) for item in chains(runs).items()]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return max(codes, default=0)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m runners.fidelity", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    trn = sub.add_parser("train", help="start or resume the fidelity run: two chains of runners.train at nice 19")
+    trn.add_argument("runs", help="the sweep folder, outside the work tree (e.g. $HOME/muscoord-runs/fidelity)")
+    trn.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    pub = sub.add_parser("publish", help="copy the run's evaluations and exported policies into the repository")
+    pub.add_argument("runs", help="the fidelity sweep folder (hydra.sweep.dir of experiment=fidelity)")
+    pub.add_argument("--to", default=str(PUBLISHED), help="published folder (default docs/data/fidelity)")
+    page = sub.add_parser("page", help="rebuild docs/fidelity.md's generated block and its figure")
+    page.add_argument("--from", dest="source", default=str(PUBLISHED), help="published folder")
+    page.add_argument("--page", default=str(PAGE), help="the page (default docs/fidelity.md)")
+    page.add_argument("--figure", default=str(FIGURE), help="the figure (default docs/img/fidelity.png)")
+    defaults = Margins()
+    page.add_argument("--margin-success", type=float, default=defaults.success, metavar="POINTS")
+    page.add_argument("--margin-return", type=float, default=defaults.normalized_return, metavar="X")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "train":
+            runs = Path(args.runs).expanduser().resolve()
+            if args.dry_run:
+                for name, commands in chains(runs).items():
+                    for command in commands:
+                        print(f"{name}: " + " ".join(command[1:]))
+                return
+            sys.exit(run_chains(runs))
+        if args.command == "publish":
+            done = fidelity.publish(args.runs, args.to)
+            print(f"{args.to}: {len(done)} runs published (config.yaml, results_at/, policy.pt)")
+        else:
+            margins = Margins(args.margin_success, args.margin_return)
+            table = fidelity.read(args.source)
+            fidelity.write_page(table, Path(args.page), Path(args.figure), margins)
+            budgets = ", ".join(f"{fidelity.grid.label(t)} {len(s.budgets)} budgets" for t, s in table.items())
+            print(f"{args.page}, {args.figure}: {budgets}")
+    except (ConfigError, ValueError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

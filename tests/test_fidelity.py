@@ -1,0 +1,219 @@
+"""The headline row's page (muscoord.report.fidelity, runners.fidelity): publish a run tree, score
+an exported policy as a run folder, rebuild the page from the published files alone."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from muscoord import train
+from muscoord.config import CONF_DIR, ConfigError
+from muscoord.policies import POLICY, load_policy
+from muscoord.report import fidelity
+from runners import evaluate
+from runners import fidelity as runner
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A real run (tiny nets, 200 frames) in a fidelity-shaped tree: <root>/monoped/substituted/5hz/mc/seed0."""
+    root = tmp_path_factory.mktemp("fidelity_runs")
+    run = root / "monoped" / "substituted" / "5hz" / "mc" / "seed0"
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=[
+            "logger=none", "progress=false", "obs=substituted", "total_frames=200", "algo.warmup_frames=100",
+            "algo.hidden=[32,32]", "algo.batch_size=32", "eval.interval=200", "eval.episodes=1",
+            "eval.final_episodes=2", "eval.final_stochastic=false", "eval.at_frames=[100,200]"])
+    train.run_one(cfg, run)
+    return root, run
+
+
+def test_publish_copies_evaluations_and_the_actor_never_a_checkpoint(tiny_run, tmp_path):
+    root, run = tiny_run
+    dest = tmp_path / "published"
+    done = fidelity.publish(root, dest)
+    member = dest / "monoped" / "substituted" / "5hz" / "mc" / "seed0"
+    assert done == [member]
+    names = sorted(str(p.relative_to(member)) for p in member.rglob("*") if p.is_file())
+    assert names == ["config.yaml", POLICY, "results_at/100.episodes.csv", "results_at/100.json",
+                     "results_at/200.episodes.csv", "results_at/200.json"]
+    assert (member / POLICY).stat().st_size < 1_000_000
+    saved = torch.load(member / POLICY, weights_only=True)
+    assert set(saved) == {"format", "frames", "obs_dim", "action_dim", "hidden", "mlp"} and saved["frames"] == 200
+    # the exported actor acts exactly as the run's own
+    cfg_a, policy_a, frames_a = load_policy(run)
+    cfg_b, policy_b, frames_b = load_policy(member)
+    obs = torch.randn(5, saved["obs_dim"])
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        a = policy_a(TensorDict({"observation": obs}, [5]))["action"]
+        b = policy_b(TensorDict({"observation": obs}, [5]))["action"]
+    assert frames_a == frames_b == 200 and torch.equal(a, b)
+
+
+def test_evaluate_scores_an_exported_policy_as_its_run(tiny_run, tmp_path, capsys):
+    root, run = tiny_run
+    dest = tmp_path / "published"
+    fidelity.publish(root, dest)
+    member = dest / "monoped" / "substituted" / "5hz" / "mc" / "seed0"
+    here = evaluate.main([f"run={member}", "episodes=2", f"out={tmp_path / 'exported.json'}"])
+    there = evaluate.main([f"run={run}", "episodes=2", f"out={tmp_path / 'run.json'}"])
+    assert here["trained_frames"] == there["trained_frames"] == 200
+    for key in ("success_rate", "normalized_return_mean", "forward_speed_mean", "eval_seed"):
+        assert here[key] == there[key], key
+
+
+def test_an_unreadable_exported_policy_is_one_line(tiny_run, tmp_path):
+    root, _ = tiny_run
+    fidelity.publish(root, tmp_path / "p")
+    member = tmp_path / "p" / "monoped" / "substituted" / "5hz" / "mc" / "seed0"
+    (member / POLICY).write_bytes(b"torn")
+    with pytest.raises(ConfigError, match="is not a readable exported policy"):
+        load_policy(member)
+
+
+def _published(root: Path, tag: str, seed: int, budgets: dict[int, tuple[float, float]]) -> None:
+    """A published run folder without a policy: config.yaml and results_at/<b>.json."""
+    folder = root / "monoped" / "substituted" / "5hz" / tag / f"seed{seed}"
+    (folder / "results_at").mkdir(parents=True)
+    cfg = {"task": {"name": "monoped"}, "controller": {"tag": tag}, "obs": {"name": "substituted"}, "freq": 5,
+           "seed": seed}
+    OmegaConf.save(OmegaConf.create(cfg), folder / "config.yaml")
+    for b, (success, ret) in budgets.items():
+        (folder / "results_at" / f"{b}.json").write_text(json.dumps(
+            {"success_rate": success, "normalized_return_mean": ret, "episodes": 100}))
+
+
+@pytest.fixture
+def published(tmp_path):
+    root = tmp_path / "published"
+    for seed in range(5):
+        wobble = 0.01 * (seed - 2)
+        _published(root, "mc", seed, {100_000: (0.30 + wobble, 0.45), 200_000: (0.60 + wobble, 0.60),
+                                      300_000: (0.90 + wobble, 0.80)})
+        _published(root, "mo", seed, {100_000: (0.20 + wobble, 0.40), 200_000: (0.21 + wobble, 0.41)})
+        _published(root, "fi300", seed, {100_000: (0.0, 0.08 + wobble)})
+    _published(root, "mc", 9, {100_000: (0.5, 0.5)})   # a seed without 200k: 200k and 300k are not whole for MC
+    shutil.rmtree(root / "monoped" / "substituted" / "5hz" / "mc" / "seed9")
+    return root
+
+
+def test_read_counts_whole_budgets_only(published):
+    table = fidelity.read(published)
+    assert list(table) == ["mc", "mo", "fi300"]
+    assert table["mc"].budgets == [100_000, 200_000, 300_000] and table["mo"].budgets == [100_000, 200_000]
+    _published(published, "mc", 7, {100_000: (0.5, 0.5)})
+    assert fidelity.read(published)["mc"].budgets == [100_000]     # seed 7 has no 200k: not whole there
+
+
+def test_page_is_rebuilt_from_the_published_files(published, tmp_path):
+    page = tmp_path / "fidelity.md"
+    page.write_text(f"# Fidelity\n\nprose above\n\n{fidelity.BEGIN}\nold\n{fidelity.END}\n\nprose below\n")
+    runner.main(["page", "--from", str(published), "--page", str(page), "--figure", str(tmp_path / "f.png")])
+    text = page.read_text()
+    assert text.startswith("# Fidelity\n\nprose above\n\n") and text.endswith("\n\nprose below\n")
+    assert "old" not in text and (tmp_path / "f.png").stat().st_size > 20_000
+    # the row beside the paper: MC 90 % at 300k against 95.8 (within 15), still rising
+    assert "| MC | 300k | 5 | 90.0 [" in text and "| 95.8 | -5.8 | 60.0 |" in text
+    assert "| rising | yes |" in text
+    assert "| MO | 200k | 5 | 21.0 [" in text and "| 23.0 | -2.0 |" in text
+    assert "- MC: 90.0 % at 300k against the paper's 95.8 % (-5.8 points, within ±15); rising at 300k; its " \
+           "target is 1M: interim." in text
+    assert "- MO: 21.0 % at 200k" in text and "its target is 300k: interim." in text
+    assert "**Not yet known**" in text
+    # every seed's line, the spread per budget
+    assert "| 100k | 28 (0.450) | 29 (0.450) | 30 (0.450) | 31 (0.450) | 32 (0.450) | 4 |" in text
+    again = page.read_text()
+    runner.main(["page", "--from", str(published), "--page", str(page), "--figure", str(tmp_path / "f.png")])
+    assert page.read_text() == again                                   # the same files, the same page
+
+
+def test_conclusion_reads_reproduced_or_not_at_the_targets(published):
+    for seed in range(5):
+        for tag, (s, r) in {"mo": (0.22, 0.42), "fi300": (0.0, 0.08)}.items():
+            path = published / "monoped" / "substituted" / "5hz" / tag / f"seed{seed}" / "results_at"
+            (path / "300000.json").write_text(json.dumps({"success_rate": s, "normalized_return_mean": r}))
+            if tag == "fi300":
+                (path / "200000.json").write_text(json.dumps({"success_rate": s, "normalized_return_mean": r}))
+        path = published / "monoped" / "substituted" / "5hz" / "mc" / f"seed{seed}" / "results_at"
+        (path / "1000000.json").write_text(json.dumps({"success_rate": 0.40, "normalized_return_mean": 0.5}))
+    lines = fidelity.conclusion(fidelity.read(published))
+    assert lines[-1] == "**The row is not reproduced** within ±15 points at the target budgets: MC outside."
+    assert lines[0].startswith("- MC: 40.0 % at 1M against the paper's 95.8 % (-55.8 points, outside ±15)")
+
+
+def test_page_refuses_a_page_without_its_block(published, tmp_path, capsys):
+    page = tmp_path / "p.md"
+    page.write_text("# no block\n")
+    with pytest.raises(SystemExit) as stop:
+        runner.main(["page", "--from", str(published), "--page", str(page), "--figure", str(tmp_path / "f.png")])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "has no generated block" in err
+
+
+def test_the_committed_page_matches_the_committed_files(tmp_path):
+    """docs/fidelity.md's generated block is what `runners.fidelity page` makes of docs/data/fidelity."""
+    if not runner.PUBLISHED.is_dir():
+        pytest.skip("nothing published yet")
+    page = tmp_path / "fidelity.md"
+    shutil.copyfile(runner.PAGE, page)
+    runner.main(["page", "--page", str(page), "--figure", str(tmp_path / "f.png")])
+    assert page.read_text() == runner.PAGE.read_text()
+
+
+def test_experiment_fidelity_composes_and_passes_the_sweep_check():
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run([sys.executable, "-m", "runners.grid", "experiment=fidelity",
+                           "hydra.sweep.dir=/nonexistent/fidelity", "--summary"], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "fidelity: 3 jobs (3 packs), 15 runs: 0 done, 0 partial, 15 pending" in proc.stdout
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=["experiment=fidelity", "controller=mc", "cell=5hz_substituted",
+                                           "seeds=[0,1,2,3,4]"])
+    assert cfg.total_frames == 1_000_000 and cfg.freq == 5 and cfg.obs.name == "substituted"
+    assert list(cfg.eval.at_frames) == list(range(100_000, 1_000_001, 100_000))
+
+
+def test_train_runs_two_chains_in_order_and_passes_sigterm_on(tmp_path, monkeypatch):
+    """`runners.fidelity train`: chains side by side, a chain's commands one after another, SIGTERM to the children."""
+    import signal
+    import threading
+    import time
+
+    ready, later = tmp_path / "ready", tmp_path / "b2"
+    waits = ("import signal, sys, time; signal.signal(signal.SIGTERM, lambda *a: sys.exit(3)); "
+             f"open({str(ready)!r}, 'w').close(); time.sleep(60)")
+    monkeypatch.setattr(runner, "chains", lambda runs: {
+        "a": [[sys.executable, "-c", waits]],
+        "b": [[sys.executable, "-c", "print('b1')"], [sys.executable, "-c", f"open({str(later)!r}, 'w').close()"]]})
+    previous = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+
+    def terminate_when_ready():
+        for _ in range(600):
+            if ready.exists() and later.exists():
+                break
+            time.sleep(0.05)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=terminate_when_ready, daemon=True).start()
+    try:
+        started = time.monotonic()
+        code = runner.run_chains(tmp_path / "runs")
+    finally:
+        signal.signal(signal.SIGTERM, previous[0])
+        signal.signal(signal.SIGINT, previous[1])
+    assert code == 3 and time.monotonic() - started < 30       # the waiting child got SIGTERM and stopped
+    assert later.exists()                                      # chain b ran its second command after its first
+    assert (tmp_path / "runs.b.log").read_text().strip() == "b1"
