@@ -21,11 +21,10 @@ import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 
-from muscoord.checkpoint import CheckpointError, load_checkpoint
+from muscoord.checkpoint import CheckpointError, load_checkpoint, write_atomic
 from muscoord.config import ConfigError, load_group
 from muscoord.learners import packed, sb3
 from muscoord.packed_sac import make_policy
-from muscoord.checkpoint import write_atomic
 from muscoord.rundir import CHECKPOINT, CONFIG, RUN_LOG
 
 POLICY = "policy.pt"                 # an exported policy: the actor's MLP, its sizes and frames
