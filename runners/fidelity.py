@@ -31,6 +31,7 @@ import threading
 from pathlib import Path
 
 from muscoord.config import ConfigError
+from muscoord.publish import publish
 from muscoord.report import fidelity
 from muscoord.report.budgets_at import Margins
 
@@ -112,7 +113,7 @@ def main(argv=None) -> None:
                 return
             sys.exit(run_chains(runs))
         if args.command == "publish":
-            done = fidelity.publish(args.runs, args.to)
+            done = publish(args.runs, args.to)
             print(f"{args.to}: {len(done)} runs published (config.yaml, results_at/, policy.pt)")
         else:
             margins = Margins(args.margin_success, args.margin_return)

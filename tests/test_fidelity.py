@@ -16,6 +16,7 @@ from omegaconf import OmegaConf
 from muscoord import train
 from muscoord.config import CONF_DIR, ConfigError
 from muscoord.policies import POLICY, load_policy
+from muscoord.publish import publish
 from muscoord.report import fidelity
 from runners import evaluate
 from runners import fidelity as runner
@@ -40,7 +41,7 @@ def tiny_run(tmp_path_factory):
 def test_publish_copies_evaluations_and_the_actor_never_a_checkpoint(tiny_run, tmp_path):
     root, run = tiny_run
     dest = tmp_path / "published"
-    done = fidelity.publish(root, dest)
+    done = publish(root, dest)
     member = dest / "monoped" / "substituted" / "5hz" / "mc" / "seed0"
     assert done == [member]
     names = sorted(str(p.relative_to(member)) for p in member.rglob("*") if p.is_file())
@@ -64,7 +65,7 @@ def test_publish_copies_evaluations_and_the_actor_never_a_checkpoint(tiny_run, t
 def test_evaluate_scores_an_exported_policy_as_its_run(tiny_run, tmp_path, capsys):
     root, run = tiny_run
     dest = tmp_path / "published"
-    fidelity.publish(root, dest)
+    publish(root, dest)
     member = dest / "monoped" / "substituted" / "5hz" / "mc" / "seed0"
     here = evaluate.main([f"run={member}", "episodes=2", f"out={tmp_path / 'exported.json'}"])
     there = evaluate.main([f"run={run}", "episodes=2", f"out={tmp_path / 'run.json'}"])
@@ -75,7 +76,7 @@ def test_evaluate_scores_an_exported_policy_as_its_run(tiny_run, tmp_path, capsy
 
 def test_an_unreadable_exported_policy_is_one_line(tiny_run, tmp_path):
     root, _ = tiny_run
-    fidelity.publish(root, tmp_path / "p")
+    publish(root, tmp_path / "p")
     member = tmp_path / "p" / "monoped" / "substituted" / "5hz" / "mc" / "seed0"
     (member / POLICY).write_bytes(b"torn")
     with pytest.raises(ConfigError, match="is not a readable exported policy"):

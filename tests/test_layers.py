@@ -19,7 +19,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "muscoord"
 # Top to bottom; a module may import its own layer and the layers below. A module is placed
 # by its longest listed prefix (muscoord.report covers muscoord.report.*).
 LAYERS = [
-    ("tools", ["muscoord.grid", "muscoord.sweep", "muscoord.report", "muscoord.analysis", "muscoord.bench"]),
+    ("tools", ["muscoord.grid", "muscoord.sweep", "muscoord.report", "muscoord.publish", "muscoord.analysis", "muscoord.bench"]),
     ("entry", ["muscoord.train", "muscoord.policies"]),
     ("learners", ["muscoord.learners", "muscoord.packed_sac", "muscoord.replay"]),
     ("the run's life", ["muscoord.rundir", "muscoord.bookkeeping", "muscoord.packing", "muscoord.checks"]),

@@ -1,0 +1,43 @@
+"""A run tree's evaluations and policies, published into the repository (runners.fidelity publish).
+
+    publish(runs, dest)        # per run below `runs`: config.yaml, results_at/, policy.pt into dest
+
+Copies what a results page is built from and nothing a run needs to go on: per run its
+config.yaml, its full evaluations (results_at/<frames>.json and <frames>.episodes.csv, a few KB
+each) and its policy exported by `muscoord.policies.export_policy` (the actor alone, ~0.3 MB);
+never checkpoint.pt (at 1M frames it holds a ~130 MB replay buffer) or metrics.csv.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from muscoord.config import ConfigError
+from muscoord.policies import export_policy
+from muscoord.rundir import CONFIG, RESULTS_AT
+
+
+def publish(runs: str | Path, dest: str | Path) -> list[Path]:
+    """Copy every run below `runs` (a folder with config.yaml and results_at/) into `dest` at the
+    same relative path: config.yaml, results_at/*.json and *.episodes.csv, and its exported
+    policy (policy.pt, of its latest checkpoint). The run folders written."""
+    runs, dest = Path(runs), Path(dest)
+    if not runs.is_dir():
+        raise ConfigError(f"{runs} is not a folder of runs")
+    done = []
+    for config in sorted(runs.rglob(CONFIG)):
+        folder = config.parent
+        if not (folder / RESULTS_AT).is_dir() or "report" in folder.relative_to(runs).parts:
+            continue
+        target = dest / folder.relative_to(runs)
+        shutil.rmtree(target / RESULTS_AT, ignore_errors=True)
+        (target / RESULTS_AT).mkdir(parents=True)
+        for f in sorted((folder / RESULTS_AT).iterdir()):
+            if f.suffix in (".json", ".csv") and not f.name.startswith("."):
+                shutil.copyfile(f, target / RESULTS_AT / f.name)
+        export_policy(folder, target)
+        done.append(target)
+    if not done:
+        raise ConfigError(f"no run with {RESULTS_AT}/ below {runs}")
+    return done
