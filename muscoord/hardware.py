@@ -1,12 +1,19 @@
-"""What the CPU can do: its bf16 support (`cpu_info`) and a matmul's speed (`matmul_peak`).
+"""What the device can do: its bf16 support (`cpu_info`, `bf16_fast`) and a matmul's speed (`matmul_peak`).
 
     cpu_info()                  # {"model", "flags": {flag: bool | None}, "native_bf16": bool | None}
     matmul_peak("bf16", 1)      # GFLOP/s of a 256³ torch.matmul on one thread
-    bf16_is_native(device)      # where algo.precision=auto picks bf16: CUDA, or a CPU with AMX
+    bf16_fast(device)           # (bf16 native and fast here?, why): CUDA with bf16, or a CPU whose bf16
+                                # matmul measures >= FAST_BF16 x its fp32 one (a probe, once per process)
+    choose_precision(p, device) # (the precision algo.precision=p trains in, why)
+
+algo.precision=auto picks bf16 only where the bf16 learning verdict (issue 28 item 2,
+`BF16_VERDICT`) found that bf16 learns alike fp32, and there only where `bf16_fast`; anywhere
+else fp32. The verdict has not been run (it needs a CPU with native bf16), so today auto is
+fp32 everywhere. A run keeps the precision it started with (muscoord.learners.precision).
 
 Without native bf16 (neither avx512_bf16 nor amx_bf16) a CPU emulates bf16 matmuls, many
-times slower than fp32: the training run says so (learners.packed), and the bench skips
-its bf16 cells there.
+times slower than fp32: the training run says so (`bf16_warning`, learners.packed), and the
+bench skips its bf16 cells there.
 """
 
 from __future__ import annotations
@@ -19,6 +26,17 @@ import torch
 NATIVE_BF16_FLAGS = ("avx512_bf16", "amx_bf16")  # either: bf16 matmuls in hardware (x86)
 FLAGS = ("avx512f", *NATIVE_BF16_FLAGS)
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
+
+# The bf16 learning verdict (issue 28 item 2: 10 paired seeds, MC at 5 Hz substituted, 100k
+# frames, bf16 against fp32 on a CPU with native bf16), the one switch of algo.precision=auto:
+#   None       not yet run: auto picks fp32 everywhere (today: no CPU with native bf16 was at hand)
+#   "alike"    bf16 learns as fp32 does: auto picks bf16 where `bf16_fast`, else fp32
+#   "differs"  bf16 learns otherwise: auto picks fp32 everywhere
+BF16_VERDICT: str | None = None
+VERDICTS = (None, "alike", "differs")
+FAST_BF16 = 2.0  # a CPU's bf16 is native and fast where its bf16 matmul measures at least this x its fp32 one
+PROBE_SECONDS = 0.3  # of each precision's matmul in auto's probe (both, with warm-ups: under a second)
+_PROBE: dict = {}  # the probe's measurement, once per process: {"fp32": GFLOP/s, "bf16": GFLOP/s}
 
 
 def cpu_info(path: str = "/proc/cpuinfo") -> dict:
@@ -74,30 +92,68 @@ def matmul_peak(precision: str, threads: int, size: int = 256, seconds: float = 
     return 2 * size ** 3 / best / 1e9
 
 
-def bf16_is_native(device: torch.device) -> bool:
-    """Whether bf16 matmuls are fast here: a CUDA device that supports bf16, or a CPU with
-    AMX (amx_bf16); algo.precision=auto picks bf16 only then."""
+def bf16_probe() -> dict:
+    """{"fp32": GFLOP/s, "bf16": GFLOP/s} of a 256³ matmul on one thread, PROBE_SECONDS each:
+    measured at the first call of the process (under a second), the same dict after."""
+    if not _PROBE:
+        _PROBE.update({p: matmul_peak(p, 1, seconds=PROBE_SECONDS) for p in ("fp32", "bf16")})
+    return _PROBE
+
+
+def bf16_fast(device) -> tuple[bool, str]:
+    """(whether bf16 matmuls are native and fast on `device`, why in words): a CUDA device that
+    supports bf16, or a CPU whose bf16 matmul measures at least FAST_BF16 x its fp32 one
+    (`bf16_probe`: AMX and avx512_bf16 do, an emulating CPU runs bf16 ~10x slower)."""
+    device = torch.device(device)
     if device.type == "cuda":
-        return bool(torch.cuda.is_bf16_supported())
-    return bool(cpu_info()["flags"].get("amx_bf16"))
+        ok = bool(torch.cuda.is_bf16_supported())
+        return ok, f"the CUDA device {'supports' if ok else 'does not support'} bf16"
+    rates = bf16_probe()
+    speedup = rates["bf16"] / rates["fp32"]
+    return speedup >= FAST_BF16, (f"{cpu_info()['model']}'s bf16 matmul measured {speedup:.2f}x its fp32 one "
+                                  f"({rates['bf16']:.1f} against {rates['fp32']:.1f} GFLOP/s; native and fast at "
+                                  f">= {FAST_BF16:g}x)")
+
+
+def choose_precision(precision: str, device) -> tuple[str, str]:
+    """(the precision algo.precision=`precision` trains in on `device`, why in one line). A fixed
+    one is itself; auto is bf16 only where the verdict (BF16_VERDICT) is "alike" and `bf16_fast`
+    (the probe runs only then), else fp32."""
+    if precision != "auto":
+        return precision, f"algo.precision={precision}, as configured"
+    verdict = BF16_VERDICT
+    if verdict not in VERDICTS:
+        raise ValueError(f"muscoord.hardware.BF16_VERDICT={verdict!r}; allowed: None, 'alike', 'differs'")
+    if verdict is None:
+        return "fp32", ("algo.precision=auto: the bf16 learning verdict is not yet run (muscoord.hardware."
+                        "BF16_VERDICT), so auto picks fp32 everywhere -> fp32")
+    if verdict == "differs":
+        return "fp32", "algo.precision=auto: the bf16 learning verdict found bf16 learns unlike fp32 -> fp32"
+    fast, why = bf16_fast(device)
+    chosen = "bf16" if fast else "fp32"
+    return chosen, f"algo.precision=auto: bf16 learns alike fp32 (the verdict), and {why} -> {chosen}"
 
 
 def resolve_precision(precision: str, device) -> str:
-    """algo.precision, with auto resolved: bf16 where its matmuls are native (CUDA, an AMX CPU), else fp32."""
-    if precision == "auto":
-        return "bf16" if bf16_is_native(torch.device(device)) else "fp32"
-    return precision
+    """algo.precision, with auto resolved (`choose_precision`, without the why)."""
+    return choose_precision(precision, device)[0]
 
 
-def bf16_warning(precision: str, device) -> str | None:
-    """One line when bf16 was asked for on a CPU that emulates it, with what it costs here
-    (a 256³ matmul in each precision, measured now); None otherwise."""
+def bf16_warning(precision: str, device, recorded: bool = False) -> str | None:
+    """One line when a run trains in bf16 on a CPU that emulates it, with what it costs here
+    (a 256³ matmul in each precision, measured now); None otherwise. `recorded`: bf16 comes
+    from the run folder's record of its first start (a resume keeps it), not from the config."""
     if torch.device(device).type != "cpu" or precision != "bf16":
         return None
     cpu = cpu_info()
     if cpu["native_bf16"] is not False:
         return None
     fp32, bf16 = (matmul_peak(p, 1, seconds=0.15) for p in ("fp32", "bf16"))
-    return (f"algo.precision=bf16 on {cpu['model']}, which has no native bf16 (no avx512_bf16 or amx_bf16): its "
-            f"matmuls are emulated, {bf16:.1f} GFLOP/s against fp32's {fp32:.1f} here ({fp32 / bf16:.0f}x slower; "
-            f"256³ matmul, one thread); use algo.precision=fp32, or auto (fp32 on this CPU)")
+    cost = (f"its matmuls are emulated, {bf16:.1f} GFLOP/s against fp32's {fp32:.1f} here ({fp32 / bf16:.0f}x slower; "
+            f"256³ matmul, one thread)")
+    if recorded:
+        return (f"bf16 kept from this run's first start (precision.json) on {cpu['model']}, which has no native bf16 "
+                f"(no avx512_bf16 or amx_bf16): {cost}; a run keeps the precision it started with, so it trains on "
+                f"in bf16 at that cost here (a CPU with avx512_bf16 or amx_bf16, or CUDA, runs it at full speed)")
+    return (f"algo.precision=bf16 on {cpu['model']}, which has no native bf16 (no avx512_bf16 or amx_bf16): {cost}; "
+            f"use algo.precision=fp32, or auto (fp32 on this CPU)")

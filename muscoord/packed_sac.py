@@ -50,7 +50,7 @@ from torchrl.modules.distributions.utils import safetanh_noeps
 from muscoord.config import check_choice
 from muscoord.packing import check_seeds
 
-PRECISIONS = ("fp32", "bf16")  # algo.precision resolved (muscoord.learners.packed.resolve_precision)
+PRECISIONS = ("fp32", "bf16")  # algo.precision resolved (muscoord.hardware.choose_precision)
 LOSS_KEYS = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")  # PackedSAC.update's outputs
 ACT_MODES = ("random", "stochastic", "deterministic")
 STREAMS = ("init", "warmup", "act", "update", "replay")  # one generator per member and use

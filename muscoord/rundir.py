@@ -10,6 +10,8 @@ A run folder (one seed's run; a pack member's is the same) holds:
     results_at/         <frames>.json and <frames>.episodes.csv: the same full evaluation at every budget of
                         eval.at_frames and at total_frames (kept when a run is extended to a larger budget)
     train.log           this run's log lines only
+    precision.json      the precision it trains in and why, from its first start: a resume keeps it
+                        (muscoord.learners.precision)
     run.lock            held by the live process training it (muscoord.runlock)
 
 What happens to a folder, in order (muscoord.train drives it):

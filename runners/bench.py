@@ -11,7 +11,9 @@ train: first the CPU (its bf16 flags) and the measured matmul peaks (muscoord.be
      against SB3 and against the matmul peak's limit; and the training loop itself
      (muscoord.learners.packed: build_pack, step, learn) at 5 Hz, its core-ms per
      learner-frame against its limit (muscoord.bench.learners.train_benchmark); ending with
-     goal lines (muscoord.bench.tables).
+     the goal lines, each naming the CPU, its measured ratio and (met) or (missed): five
+     packed learners at <= 1.3x their limit in fp32, and <= 1.5x in bf16 where bf16 is native
+     (muscoord.bench.tables; the ratio to SB3 is a reading in the table, not a goal).
 profile: where the packed update (K=5) and the packed step go, torch.profiler categories and
      timers (muscoord.bench.profile), fp32 (and bf16 where the CPU has it, or with --bf16).
 """
@@ -36,12 +38,20 @@ from muscoord.bench.machine import cpu_info, format_cpu_line, format_peaks, matm
 from muscoord.bench.profile import format_profile, profile_step, profile_update
 from muscoord.bench.tables import format_train_goals, format_train_table
 from muscoord.config import ConfigError
+from muscoord.hardware import FAST_BF16
 
 # An env round is a 20 s episode of each contender, in turns (a few seconds): the ratios
 # are medians over this many rounds.
 ENV_REPEATS = 11
 TRAIN_REPEATS = 3
 PEAK_SECONDS = 1.0  # of each matmul peak (precision x threads), in rounds
+
+
+def _bf16_cells(cpu: dict, peaks: dict) -> bool:
+    """Whether the bf16 cells are timed: not where the flags say the CPU emulates bf16, unless
+    its measured bf16 peak is at least FAST_BF16 x fp32's all the same (auto's rule)."""
+    bf16, fp32 = peaks.get("bf16", {}).get(1), peaks.get("fp32", {}).get(1)
+    return cpu["native_bf16"] is not False or bool(bf16 and fp32 and bf16 >= FAST_BF16 * fp32)
 
 
 def main(argv=None) -> None:
@@ -82,7 +92,7 @@ def main(argv=None) -> None:
             print(format_cpu_line(cpu))
             peaks = matmul_peaks(seconds=PEAK_SECONDS)
             print(format_peaks(peaks) + "\n", flush=True)
-            precisions = ("fp32", "bf16") if cpu["native_bf16"] is not False or args.bf16 else ("fp32",)
+            precisions = ("fp32", "bf16") if _bf16_cells(cpu, peaks) or args.bf16 else ("fp32",)
             if precisions == ("fp32",):
                 print("bf16 cells skipped: no native bf16 on this CPU (its bf16 matmuls are emulated: "
                       f"{peaks['bf16'][1]:.1f} against fp32's {peaks['fp32'][1]:.1f} GFLOP/s above); --bf16 times them\n")
@@ -92,7 +102,7 @@ def main(argv=None) -> None:
         elif args.what == "profile":
             cpu = cpu_info()
             peaks = matmul_peaks(seconds=PEAK_SECONDS, threads=tuple(sorted({1, args.threads})))
-            precisions = ("fp32", "bf16") if cpu["native_bf16"] is not False or args.bf16 else ("fp32",)
+            precisions = ("fp32", "bf16") if _bf16_cells(cpu, peaks) or args.bf16 else ("fp32",)
             step = profile_step(K=5, threads=args.threads)
             for precision in precisions:
                 update = profile_update(K=5, precision=precision, threads=args.threads, peaks=peaks)

@@ -146,21 +146,15 @@ def test_packed_bench_rows_tables_and_goal_lines():
 
     result = {"packed_updates": updates, "packed_loop": loop, "cpu": NATIVE, "peaks": PEAKS}
     lines = format_train_goals(result, steal=0.0).splitlines()
-    at_peak = [line for line in lines if line.startswith("  with the update at the matmul peak")]
-    assert len(at_peak) == (2 if have_sb3 else 0)  # below each updates goal, when SB3 was timed
-    lines = [line for line in lines if line not in at_peak]
-    assert len(lines) == 4
-    for line, precision in zip(lines, ["fp32", "fp32", "bf16", "bf16"]):
-        assert re.fullmatch(r"goal: packed 5 learners " + precision + r": .*\(1 torch thread.*\): .* \((met|missed)\)",
-                            line)
-    assert lines[1].startswith("goal: packed 5 learners fp32: core-ms per learner-frame at 5 Hz <= 1.6x its limit")
-    assert lines[3].startswith("goal: packed 5 learners bf16: core-ms per learner-frame at 5 Hz <= 2x its limit")
-    if have_sb3:
-        assert lines[0].startswith("goal: packed 5 learners fp32: learner-updates vs SB3 >= 3x (1 torch thread")
-        value = float(re.search(r": ([0-9.]+)x \(", lines[2]).group(1))
-        bf16 = next(r for r in updates if r["contender"] == "K=5 bf16")
-        assert value == pytest.approx(bf16["vs_sb3"], abs=0.005)
-        assert lines[2].endswith("(met)") == (bf16["vs_sb3"] >= 5.0)
+    assert len(lines) == 2  # one goal per precision, against the limit; the SB3 ratio is no goal
+    for line, precision, goal in zip(lines, ["fp32", "bf16"], ["1.3", "1.5"]):
+        assert line.startswith(f"goal: packed 5 learners {precision} on test CPU: core-ms per learner-frame at 5 Hz "
+                               f"<= {goal}x its limit (1 torch thread")
+        row = next(r for r in loop if (r["K"], r["precision"]) == (5, precision))
+        limit = machine.update_gflop([16, 16], 16) / PEAKS[precision][1] * 1e3 + row["env_core_ms"]
+        ratio = float(re.fullmatch(r".*: [0-9.]+ vs [0-9.]+, ([0-9.]+)x \((met|missed)\)", line).group(1))
+        assert ratio == pytest.approx(row["core_ms"] / limit, abs=0.005)
+        assert line.endswith("(met)") == (row["core_ms"] / limit <= float(goal))
 
 
 def test_packed_loop_benchmark_times_the_training_loop_s_own_functions(monkeypatch):
@@ -265,18 +259,19 @@ def test_train_goals_say_met_or_missed():
 
     updates, loop = _goal_rows()
     # limits: GFLOP / (peak per core) x 1000 + env core-ms; per core: fp32 50, bf16 100 GFLOP/s
-    fp32 = machine.SAC_UPDATE_GFLOP / 50.0 * 1e3 + 1.0
-    bf16 = machine.SAC_UPDATE_GFLOP / 100.0 * 1e3 + 1.0
+    fp32 = machine.SAC_UPDATE_GFLOP / 50.0 * 1e3 + 1.0  # 12.5: 30 core-ms is 2.40x
+    bf16 = machine.SAC_UPDATE_GFLOP / 100.0 * 1e3 + 1.0  # 6.8: 10 core-ms is 1.48x
     result = {"packed_updates": updates, "packed_loop": loop, "cpu": NATIVE, "peaks": PEAKS}
     assert format_train_goals(result, steal=0.05).splitlines() == [
-        "goal: packed 5 learners fp32: learner-updates vs SB3 >= 3x (2 torch threads): 1.90x (missed)",
-        f"goal: packed 5 learners fp32: core-ms per learner-frame at 5 Hz <= 1.6x its limit (2 torch threads, 2 cores): "
-        f"30.00 vs {fp32:.2f}, {30 / fp32:.2f}x (missed)",
-        "goal: packed 5 learners bf16: learner-updates vs SB3 >= 5x (1 torch thread): 5.20x (met)",
-        f"goal: packed 5 learners bf16: core-ms per learner-frame at 5 Hz <= 2x its limit (2 torch threads, 2 cores): "
-        f"10.00 vs {bf16:.2f}, {10 / bf16:.2f}x (met)",
+        f"goal: packed 5 learners fp32 on test CPU: core-ms per learner-frame at 5 Hz <= 1.3x its limit (2 torch "
+        f"threads, 2 cores): 30.00 vs {fp32:.2f}, {30 / fp32:.2f}x (missed)",
+        f"goal: packed 5 learners bf16 on test CPU: core-ms per learner-frame at 5 Hz <= 1.5x its limit (2 torch "
+        f"threads, 2 cores): 10.00 vs {bf16:.2f}, {10 / bf16:.2f}x (met)",
         "the host was busy (5.0% CPU steal): every figure reads slow, the ratios less so",
     ]
+    assert 10 / bf16 <= 1.5 < 30 / fp32
+    loop[1]["core_ms"] = 1.3 * fp32  # at the goal: met
+    assert format_train_goals(result).splitlines()[0].endswith(f"{1.3 * fp32:.2f} vs {fp32:.2f}, 1.30x (met)")
     loaded = format_train_goals(result, steal=0.0, load=6.5, cores=2)
     assert loaded.splitlines()[-1].startswith("other processes shared the CPUs (load average 6.5 on 2 cores")
     assert "shared" not in format_train_goals({"packed_updates": updates, "cpu": NATIVE}, steal=0.0, load=1.5, cores=2)
@@ -284,21 +279,17 @@ def test_train_goals_say_met_or_missed():
     assert "its limit: skipped, no matmul peak measured (missed)" in no_peaks
 
 
-def test_the_updates_goal_says_what_it_needs_of_the_matmul_peak():
-    """With the rate and the peaks, the line below the goal: the ratio at the peak and the
-    share of the peak the goal needs (here: 2 threads, limit 2 x 50 / GFLOP learner-updates/s)."""
-    from muscoord.bench import machine
-    from muscoord.bench.tables import format_train_goals
+def test_the_sb3_ratio_is_a_reading_in_the_table_not_a_goal():
+    """Issue 28: the goals are against the machine's own limit; the ratio to SB3 (whose share
+    of the peak depends on the CPU) stays in the packed learner's table only."""
+    from muscoord.bench.tables import format_packed_updates_table, format_train_goals
 
-    limit = 2 * 50.0 / machine.SAC_UPDATE_GFLOP
-    rate = 0.5 * limit  # half the peak, at 1.9x SB3: 3.8x at the peak, the 3x goal needs 79 % of it
-    updates = [{"K": 5, "precision": "fp32", "threads": 2, "vs_sb3": 1.9, "per_learner": rate}]
-    lines = format_train_goals({"packed_updates": updates, "cpu": EMULATED, "peaks": PEAKS}).splitlines()
-    assert lines[:2] == ["goal: packed 5 learners fp32: learner-updates vs SB3 >= 3x (2 torch threads): 1.90x (missed)",
-                         "  with the update at the matmul peak it would read 3.80x: 3x needs 79% of the peak on this "
-                         "CPU (measured: 50%)"]
-    no_peaks = format_train_goals({"packed_updates": updates, "cpu": EMULATED}).splitlines()
-    assert not any("matmul peak it would read" in line for line in no_peaks)
+    updates, loop = _goal_rows()
+    goals = format_train_goals({"packed_updates": updates, "packed_loop": loop, "cpu": NATIVE, "peaks": PEAKS})
+    assert "SB3" not in goals and all(line.startswith("goal: ") for line in goals.splitlines())
+    rows = [{**r, "contender": f"K=5 {r['precision']}", "per_learner": 100.0, "hidden": [256, 256], "batch_size": 256,
+             "vs_sb3_low": r["vs_sb3"], "vs_sb3_high": r["vs_sb3"]} for r in updates]
+    assert "| 1.90x |" in format_packed_updates_table(rows, PEAKS)  # the reading, in its table
 
 
 def test_train_goals_skip_bf16_without_native_bf16(monkeypatch):
@@ -307,16 +298,20 @@ def test_train_goals_skip_bf16_without_native_bf16(monkeypatch):
     from muscoord.bench.tables import format_train_goals
 
     updates, loop = _goal_rows()
+    emulated = {"fp32": {1: 50.0, 2: 90.0}, "bf16": {1: 5.0, 2: 9.0}}  # GFLOP/s: bf16 at 0.10x fp32
     monkeypatch.setattr(machine, "cpu_info", lambda: EMULATED)
-    lines = format_train_goals({"packed_updates": updates, "packed_loop": loop, "peaks": PEAKS}).splitlines()
-    assert [line.split(":")[1] for line in lines[:2]] == [" packed 5 learners fp32"] * 2
-    assert lines[2:] == ["bf16 goals skipped: no native bf16 on this CPU (neither avx512_bf16 nor amx_bf16; "
-                         "its bf16 matmuls are emulated)"]
+    lines = format_train_goals({"packed_updates": updates, "packed_loop": loop, "peaks": emulated}).splitlines()
+    assert lines[0].startswith("goal: packed 5 learners fp32 on test CPU: ") and lines[0].endswith("(missed)")
+    assert lines[1:] == ["bf16 goal skipped on test CPU: no native bf16 on this CPU (neither avx512_bf16 nor "
+                         "amx_bf16: its bf16 matmuls are emulated, its bf16 matmul measured at 0.10x fp32's)"]
     monkeypatch.setattr(machine, "cpu_info", lambda: {**EMULATED, "flags": dict.fromkeys(EMULATED["flags"]),
                                                      "native_bf16": None})
     assert "native bf16 is not known" in format_train_goals({"packed_updates": updates, "packed_loop": loop})
+    # no flag names it, but the bf16 matmul measures 2x fp32's (PEAKS): native, as auto reads it
+    assert format_train_goals({"packed_updates": updates, "packed_loop": loop, "peaks": PEAKS}).splitlines()[1] \
+        .startswith("goal: packed 5 learners bf16 on test CPU: ")
     monkeypatch.setattr(machine, "cpu_info", lambda: NATIVE)
-    assert len(format_train_goals({"packed_updates": updates, "packed_loop": loop, "peaks": PEAKS}).splitlines()) == 4
+    assert len(format_train_goals({"packed_updates": updates, "packed_loop": loop, "peaks": emulated}).splitlines()) == 2
 
 
 def test_bench_train_prints_its_tables_and_ends_with_the_goal_lines(monkeypatch, capsys):
@@ -344,10 +339,10 @@ def test_bench_train_prints_its_tables_and_ends_with_the_goal_lines(monkeypatch,
     assert lines[3].startswith("SAC update: 0.576 GFLOP")
     assert "SAC gradient updates/s" in out and "Packed SAC" in out and "Packed training loop" in out
     goals = [line for line in lines if line.startswith("goal: ")]
-    assert len(goals) == 4 and all(line.endswith(("(met)", "(missed)")) for line in goals)
-    first = lines.index(goals[0])  # the goal lines come last (each updates goal with its peak line when SB3
-    ends = [x for x in lines[first:] if not x.startswith("  with the update at the matmul peak")]  # was timed)
-    assert ends[:4] == goals and all("busy" in x or "shared" in x for x in ends[4:])
+    assert len(goals) == 2 and all(line.endswith(("(met)", "(missed)")) for line in goals)
+    assert all(" on test CPU: core-ms per learner-frame at 5 Hz <= " in line for line in goals)
+    first = lines.index(goals[0])  # the goal lines come last
+    assert lines[first:first + 2] == goals and all("busy" in x or "shared" in x for x in lines[first + 2:])
 
 
 def test_bench_train_skips_bf16_cells_without_native_bf16(monkeypatch, capsys):

@@ -36,7 +36,8 @@ PACK = ["logger=none", "progress=false", "freq=20", "total_frames=300", "algo.hi
         "algo.warmup_frames=100", "frames_per_batch=1", "eval.episodes=2", "eval.final_episodes=2",
         "eval.final_stochastic=true", "eval.interval=150", "checkpoint.interval=100", "algo.num_threads=1"]
 SOLO_FILES = {"config.yaml", "metrics.csv", "checkpoint.pt", "checkpoint.prev.pt", "results.json", "episodes.csv",
-              "train.log", "run.lock", "results_at"}  # results_at/: the full evaluation at total_frames too (issue 19)
+              "train.log", "run.lock", "results_at",  # results_at/: the full evaluation at total_frames too (issue 19)
+              "precision.json"}  # the precision it started with, kept on resume (issue 28)
 NUMBERS = ["episodes", "unstable_episodes", "train_return", "train_healthy", "train_forward", "train_ctrl",
            "train_knee", "eval_return", "eval_success_rate", "loss_actor", "loss_qvalue", "loss_alpha", "alpha",
            "entropy"]

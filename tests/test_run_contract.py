@@ -45,7 +45,7 @@ def test_both_learners_leave_the_same_files_columns_and_cadence(tmp_path):
         seen[algo] = (files, *columns_and_frames(run))
     (files_a, cols_a, frames_a, evals_a), (files_b, cols_b, frames_b, evals_b) = seen["sac"], seen["sb3_sac"]
     assert files_a == files_b == ["checkpoint.prev.pt", "checkpoint.pt", "config.yaml", "episodes.csv",
-                                  "metrics.csv", "results.json", "results_at", "run.lock", "train.log"]
+                                  "metrics.csv", "precision.json", "results.json", "results_at", "run.lock", "train.log"]
     assert cols_a == cols_b  # the same columns in the same order
     assert frames_a == frames_b == [50, 100, 150, 200, 250, 300]  # a row every metrics_interval frames
     assert evals_a == evals_b == [False, True, False, True, False, True]  # an evaluation every eval.interval

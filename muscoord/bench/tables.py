@@ -2,8 +2,11 @@
 
 Every packed figure stands beside its FLOP-derived limit (muscoord.bench.machine): the
 learner-updates/s the matmul peak allows, and the core-ms per learner-frame the loop would
-take if its update ran at that peak, its env step as measured. The goals (issue 12, 18, 20)
-are ratios, to SB3 and to those limits, so they read the same on a faster or slower CPU.
+take if its update ran at that peak, its env step as measured. The goals (issue 28) are
+ratios to that limit, the machine's own, so they carry from one CPU to the next: five packed
+learners' core-ms per learner-frame at most FRAME_GOALS x its limit, fp32 everywhere and bf16
+where the CPU's bf16 is native. The ratio to SB3 (whose own share of the peak depends on the
+CPU) stays in the packed learner's table as a reading, not a goal.
 """
 
 from __future__ import annotations
@@ -11,10 +14,10 @@ from __future__ import annotations
 from muscoord.bench import machine
 from muscoord.bench.env import BUSY_STEAL
 from muscoord.bench.learners import PACKED_PRECISIONS, SB3_INSTALL, TRAIN_FREQ
+from muscoord.hardware import FAST_BF16
 
 GOAL_K = 5  # the goals are about a pack of this many learners
-UPDATES_GOALS = {"fp32": 3.0, "bf16": 5.0}  # learner-updates/s, all K together, vs SB3's: at least
-FRAME_GOALS = {"fp32": 1.6, "bf16": 2.0}  # core-ms per learner-frame / its limit: at most
+FRAME_GOALS = {"fp32": 1.3, "bf16": 1.5}  # core-ms per learner-frame / its limit: at most (issue 28)
 
 
 def _threads(t: int) -> str:
@@ -113,44 +116,36 @@ def format_packed_loop_table(rows, peaks=None) -> str:
     return "\n".join(lines)
 
 
-def _bf16_skipped(cpu) -> str | None:
-    """Why the bf16 goals do not apply on this CPU, or None when it has native bf16."""
-    if cpu.get("native_bf16"):
+def _bf16_skipped(cpu, peaks=None) -> str | None:
+    """Why the bf16 goal does not apply on this CPU, or None where its bf16 is native: the flags
+    say so (avx512_bf16, amx_bf16), or the measured bf16 matmul peak is at least FAST_BF16 x
+    fp32's (the rule of algo.precision=auto, muscoord.hardware.bf16_fast)."""
+    speedup = _bf16_speedup(peaks)
+    if cpu.get("native_bf16") or (speedup is not None and speedup >= FAST_BF16):
         return None
+    measured = f", its bf16 matmul measured at {speedup:.2f}x fp32's" if speedup is not None else ""
     if cpu.get("native_bf16") is None:
-        return "bf16 goals skipped: this CPU's flags cannot be read, so native bf16 is not known"
-    return (f"bf16 goals skipped: no native bf16 on this CPU (neither {' nor '.join(machine.NATIVE_BF16_FLAGS)}; "
-            "its bf16 matmuls are emulated)")
+        return (f"bf16 goal skipped on {cpu['model']}: this CPU's flags cannot be read, so native bf16 is not "
+                f"known{measured}")
+    return (f"bf16 goal skipped on {cpu['model']}: no native bf16 on this CPU (neither "
+            f"{' nor '.join(machine.NATIVE_BF16_FLAGS)}: its bf16 matmuls are emulated{measured})")
 
 
-def _updates_goal(rows, precision: str, peaks=None) -> str | None:
-    """The goal line; with the matmul peaks, a second line: what the ratio would read with the
-    update at the peak (its limit over its rate, times the ratio) and the share of the peak
-    the goal needs on this CPU."""
-    goal = UPDATES_GOALS[precision]
-    rows = [r for r in rows if r["K"] == GOAL_K and r["precision"] == precision]
-    if not rows:
-        return None
-    what = f"goal: packed {GOAL_K} learners {precision}: learner-updates vs SB3 >= {goal:g}x"
-    if rows[0]["vs_sb3"] is None:
-        return f"{what}: skipped, stable-baselines3 is not installed (missed)"
-    best = max(rows, key=lambda r: r["vs_sb3"])
-    verdict = "met" if best["vs_sb3"] >= goal else "missed"
-    line = f"{what} ({_threads(best['threads'])}): {best['vs_sb3']:.2f}x ({verdict})"
-    limit = updates_limit(best, peaks) if peaks and best.get("per_learner") else None
-    if limit is None:
-        return line
-    at_peak = best["vs_sb3"] * limit / best["per_learner"]
-    return (f"{line}\n  with the update at the matmul peak it would read {at_peak:.2f}x: {goal:g}x needs "
-            f"{goal / at_peak:.0%} of the peak on this CPU (measured: {best['per_learner'] / limit:.0%})")
+def _bf16_speedup(peaks) -> float | None:
+    """The 1-thread bf16 matmul peak over fp32's, None where either was not measured."""
+    rates = [(peaks or {}).get(p, {}).get(1) for p in ("bf16", "fp32")]
+    return rates[0] / rates[1] if all(rates) else None
 
 
-def _frame_goal(rows, precision: str, peaks) -> str | None:
+def _frame_goal(rows, precision: str, peaks, cpu) -> str | None:
+    """The goal line of `precision`: the best thread count's core-ms per learner-frame of a pack
+    of GOAL_K against its limit, the ratio, met or missed; None without its rows."""
     goal = FRAME_GOALS[precision]
     rows = [r for r in rows if r["K"] == GOAL_K and r["precision"] == precision]
     if not rows:
         return None
-    what = f"goal: packed {GOAL_K} learners {precision}: core-ms per learner-frame at {TRAIN_FREQ} Hz <= {goal:g}x its limit"
+    what = (f"goal: packed {GOAL_K} learners {precision} on {cpu['model']}: core-ms per learner-frame at {TRAIN_FREQ} Hz "
+            f"<= {goal:g}x its limit")
     limits = [(r, frame_limit(r, peaks)) for r in rows]
     limits = [(r, limit) for r, limit in limits if limit is not None]
     if not limits:
@@ -158,25 +153,29 @@ def _frame_goal(rows, precision: str, peaks) -> str | None:
     best, limit = min(limits, key=lambda rl: rl[0]["core_ms"] / rl[1])
     ratio = best["core_ms"] / limit
     verdict = "met" if ratio <= goal else "missed"
-    return (f"{what} ({_threads(best['threads'])}, {best['cores']} core{'s' if best['cores'] != 1 else ''}): {best['core_ms']:.2f} vs {limit:.2f}, "
-            f"{ratio:.2f}x ({verdict})")
+    return (f"{what} ({_threads(best['threads'])}, {best['cores']} core{'s' if best['cores'] != 1 else ''}): "
+            f"{best['core_ms']:.2f} vs {limit:.2f}, {ratio:.2f}x ({verdict})")
 
 
 def format_train_goals(result, steal: float | None = None, load: float | None = None, cores: int | None = None) -> str:
-    """The goal lines of `bench train`, per precision for a pack of GOAL_K: the best thread
-    count's learner-updates/s vs SB3 (UPDATES_GOALS) and core-ms per learner-frame vs its
-    limit (FRAME_GOALS). The bf16 goals only on a CPU with native bf16 (result["cpu"], else
-    `machine.cpu_info()`), else a line that they are skipped. With `steal` above BUSY_STEAL,
-    or the 1-minute load average `load` above `cores`, a line that the machine was busy."""
+    """The goal lines of `bench train`, one per precision, each naming the CPU: a pack of
+    GOAL_K learners' core-ms per learner-frame against its limit (FRAME_GOALS), at its best
+    thread count, with the measured ratio and "(met)" or "(missed)". The bf16 goal only where
+    the CPU's bf16 is native (result["cpu"], else `machine.cpu_info()`; or its measured peak),
+    else a line saying why it is skipped. The SB3 ratio is no goal: it stays in the packed
+    learner's table. With `steal` above BUSY_STEAL, or the 1-minute load average `load` above
+    `cores`, a line that the machine was busy."""
     cpu = result.get("cpu") or machine.cpu_info()
     peaks = result.get("peaks")
     lines = []
     for precision in PACKED_PRECISIONS:
-        if precision == "bf16" and _bf16_skipped(cpu):
-            lines.append(_bf16_skipped(cpu))
+        skipped = _bf16_skipped(cpu, peaks) if precision == "bf16" else None
+        if skipped:
+            lines.append(skipped)
             continue
-        lines += [line for line in (_updates_goal(result.get("packed_updates", []), precision, peaks),
-                                    _frame_goal(result.get("packed_loop", []), precision, peaks)) if line]
+        line = _frame_goal(result.get("packed_loop", []), precision, peaks, cpu)
+        if line:
+            lines.append(line)
     if steal is not None and steal > BUSY_STEAL:
         lines.append(f"the host was busy ({steal:.1%} CPU steal): every figure reads slow, the ratios less so")
     if load is not None and cores and load > cores:

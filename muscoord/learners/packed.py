@@ -1,4 +1,4 @@
-"""The packed SAC learner: K seeds trained in one process, read top to bottom (SPEC §7).
+"""The packed SAC learner: K seeds trained in one process, read top to bottom (docs/experiment.md §7).
 
     train(folders, device, cleanup, stop, on_accept)     # muscoord.train calls it for algo=sac
 
@@ -14,7 +14,7 @@ resumes each member from its own checkpoint, then loops: the K envs step togethe
 uniform random actions from each member's own generator for its first
 `algo.warmup_frames` frames), every transition goes to its member's buffer (biped: mirrored
 too), then one `PackedSAC.update` takes a gradient step of every member past its warm-up.
-`frames_per_batch` > 1 (a speed option and a deviation from SPEC §7) takes that many env
+`frames_per_batch` > 1 (a speed option and a deviation from experiment §7) takes that many env
 steps, then that many updates.
 
 A member whose loss turns non-finite stops alone (its last checkpoint kept); SIGTERM, SIGINT
@@ -42,6 +42,7 @@ from muscoord.checks import identity
 from muscoord.episode_terms import EpisodeTermSums
 from muscoord.evaluation import eval_seeds, evaluate, upper_bound
 from muscoord.hardware import bf16_warning, resolve_precision
+from muscoord.learners.precision import PRECISION_FILE, pack_precision, record_precision
 from muscoord.make import build_env
 from muscoord.mirror import mirror_indices
 from muscoord.packed_sac import LOSS_KEYS, PackedSAC
@@ -58,6 +59,7 @@ class Member(RunRecord):
     """One seed of the pack: its run record and its slot k in the pack's env, learners and buffers."""
 
     index: int = -1
+    precision_reason: str = ""  # why its pack trains in pack.precision (its precision.json's reason)
 
 
 @dataclass
@@ -75,6 +77,7 @@ class Pack:
     body_mass: float
     terms: list[str]
     td: object = None  # the K envs' root tensordict between steps (what the next step acts on)
+    precision: str = "fp32"  # of the learners' matmuls: every member's, kept from its first start (precision.json)
 
     def training(self) -> list[bool]:
         return [m.state == TRAINING and m.frames < int(m.cfg.total_frames) for m in self.members]
@@ -227,7 +230,8 @@ def save_member(pack: Pack, m: Member) -> None:
 
 
 def _identity(pack: Pack, m: Member) -> dict:
-    return {**identity(m.cfg), "body_mass_kg": round(pack.body_mass, 4)}
+    return {**identity(m.cfg), "body_mass_kg": round(pack.body_mass, 4), "precision": pack.precision,
+            "precision_reason": m.precision_reason}
 
 
 def finish_member(pack: Pack, m: Member) -> None:
@@ -263,8 +267,9 @@ def _progress_bar(pack: Pack):
 
 
 # ---------------------------------------------------------------------------- building and resuming
-def build_pack(cfg: DictConfig, seeds: list[int], device) -> tuple:
-    """(env of K envs, evaluation env, PackedSAC, PackedReplay, mirror) for these seeds."""
+def build_pack(cfg: DictConfig, seeds: list[int], device, precision: str | None = None) -> tuple:
+    """(env of K envs, evaluation env, PackedSAC, PackedReplay, mirror) for these seeds; the
+    learners in `precision` (None: algo.precision, auto resolved here)."""
     threads = cfg.algo.get("num_threads", None)
     if threads is not None:  # process-wide torch threads (the env steps in C)
         torch.set_num_threads(int(threads))
@@ -283,7 +288,7 @@ def build_pack(cfg: DictConfig, seeds: list[int], device) -> tuple:
     action_dim = env.action_spec.shape[-1]
     sac = PackedSAC(cfg.algo, seeds=seeds, obs_dim=obs_dim, action_dim=action_dim,
                     gamma=float(cfg.algo.gamma), device=device,
-                    precision=resolve_precision(str(cfg.algo.get("precision", "fp32")), device))
+                    precision=precision or resolve_precision(str(cfg.algo.get("precision", "fp32")), device))
     base = env.base_env
     capacity = replay_capacity(int(cfg.total_frames), int(cfg.frames_per_batch), 1, mirrored=base.is_biped,
                                buffer_size=int(cfg.algo.buffer_size))
@@ -296,9 +301,12 @@ def build_pack(cfg: DictConfig, seeds: list[int], device) -> tuple:
     return env, eval_env, sac, replay, mirror
 
 
-def _open_member(pack: Pack, folder: RunFolder, index: int, loaded, cleanup) -> Member:
-    """Write config.yaml (once), resume from the checkpoint read, open metrics.csv and the logger."""
+def _open_member(pack: Pack, folder: RunFolder, index: int, loaded, cleanup, reason: str) -> Member:
+    """Write config.yaml and precision.json (once each), resume from the checkpoint read, open
+    metrics.csv and the logger."""
     folder.write_config()
+    record_precision(folder, pack.precision, reason, pack.sac.device,
+                     frames=0 if loaded is None else int(loaded[0]["frames"]))  # once: at its first start
     resumed = None
     if loaded is not None:
         state, used = loaded
@@ -308,7 +316,7 @@ def _open_member(pack: Pack, folder: RunFolder, index: int, loaded, cleanup) -> 
         pack.env.base_env._episode[index] = int(state["train_episodes"])
         resumed = (int(state["frames"]), float(state["wall_time_s"]), used)
     m = Member.open(folder, pack.terms, pack.bound, resumed, cleanup)
-    m.index = index
+    m.index, m.precision_reason = index, reason
     return m
 
 
@@ -317,28 +325,32 @@ def train(folders: list[RunFolder], device, cleanup, stop: StopSignals, on_accep
     ({"error": reason} for a member a non-finite loss stopped)."""
     cfg = folders[0].cfg
     seeds = [f.seed for f in folders]
-    env, eval_env, sac, replay, mirror = build_pack(cfg, seeds, device)
+    precision, reasons, records = pack_precision(folders, device)  # a resume keeps the precision it started with
+    env, eval_env, sac, replay, mirror = build_pack(cfg, seeds, device, precision)
     base = env.base_env
     pack = Pack(cfg=cfg, members=[], env=env, eval_env=eval_env, sac=sac, replay=replay, mirror=mirror,
                 bound=upper_bound(base.control_hz, float(cfg.task.episode_seconds), float(cfg.task.target_velocity)),
-                body_mass=float(base.body.model.body_mass.sum()), terms=list(base.term_names))
+                body_mass=float(base.body.model.body_mass.sum()), terms=list(base.term_names), precision=precision)
     checkpoints = []
     for f in folders:  # every member's checkpoint read before any member's folder is written
         with working_for(f):
             checkpoints.append(read_checkpoint(f))
     for index, (f, loaded) in enumerate(zip(folders, checkpoints)):
         with working_for(f):
-            pack.members.append(_open_member(pack, f, index, loaded, cleanup))
+            pack.members.append(_open_member(pack, f, index, loaded, cleanup, reasons[f.seed]))
     if on_accept is not None:
         on_accept()
-    warning = bf16_warning(str(cfg.algo.get("precision", "fp32")), device)
-    for m in pack.members:
+    asked, kept = str(cfg.algo.get("precision", "fp32")), any(r is not None for r in records.values())
+    # bf16 on a CPU that emulates it: asked for (algo.precision=bf16), or kept from a first start elsewhere (auto)
+    warning = None if asked == "auto" and not kept else bf16_warning(precision, device, recorded=asked == "auto")
+    for m, loaded in zip(pack.members, checkpoints):
         if warning is not None:
             m.log.warning("%s", warning)
         if len(pack.members) == 1:
             m.log.info("training seed %d from frame %d", m.seed, m.frames)
         else:
             m.log.info("training in a pack of seeds %s (member %d), from frame %d", seeds, m.index, m.frames)
+        m.log.info("precision %s: %s%s", precision, m.precision_reason, _kept(records[m.seed], loaded, kept))
     pack.td = env.reset()
     for m, loaded in zip(pack.members, checkpoints):
         if loaded is not None and "env" in loaded[0]:  # mid-episode, exactly where it stopped
@@ -349,6 +361,16 @@ def train(folders: list[RunFolder], device, cleanup, stop: StopSignals, on_accep
                 finish_member(pack, m)
     loop(pack, stop)
     return {m.seed: m.results for m in pack.members}
+
+
+def _kept(record: dict | None, loaded, pack_kept: bool) -> str:
+    """How the run came by its precision: kept from its first start, or first recorded now."""
+    if record is not None:
+        return f" (kept from the run's first start, {PRECISION_FILE})"
+    if loaded is not None and not pack_kept:
+        return (f" (no {PRECISION_FILE}: a run started before muscoord recorded its precision resumes with its "
+                f"config's, recorded from here on)")
+    return f" (recorded in {PRECISION_FILE}: a resume keeps it)"
 
 
 def check(cfg: DictConfig, seeds: list[int] | None) -> None:

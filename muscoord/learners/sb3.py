@@ -1,6 +1,6 @@
 """stable-baselines3's SAC on the Gymnasium env: `python -m runners.train algo=sb3_sac ...`.
 
-The paper's own learner as an option beside the packed SAC, with the SPEC §7 settings of
+The paper's own learner as an option beside the packed SAC, with the docs/experiment.md §7 settings of
 conf/algo/sb3_sac.yaml (256x256 ReLU, Adam 3e-4, batch 256, τ 0.005, one gradient step
 after each env step, 1000 warm-up frames, automatic entropy tuning, γ = 1 - c_ν/ν_c). It
 trains one seed on `muscoord.gym.MuscoordEnv` (num_envs=1), whose episodes are those of the
@@ -36,6 +36,7 @@ from muscoord.checkpoint import CheckpointError, load_checkpoint, replay_capacit
 from muscoord.checks import identity
 from muscoord.config import ConfigError
 from muscoord.evaluation import eval_seeds, evaluate, upper_bound
+from muscoord.learners.precision import record_precision
 from muscoord.make import build_env
 from muscoord.mirror import mirror_indices
 from muscoord.rundir import CHECKPOINT, RUN_LOG, RunFolder, TrainingError
@@ -52,6 +53,7 @@ except ImportError:
     _ReplayBuffer = BaseCallback = object
 
 NAME = "sb3_sac"
+PRECISION_REASON = "algo=sb3_sac: SB3's SAC trains in fp32 (algo.precision is the packed learner's)"
 log = logging.getLogger(RUN_LOG)
 RESUME_KEYS = ("frames", "wall_time_s", "sb3_model", "rng", "train_episodes")
 # SB3's logger keys -> metrics.csv columns
@@ -67,7 +69,7 @@ def sb3_entropy(loss_alpha: float, alpha: float, target_entropy: float) -> float
     -mean_b log π = loss_alpha / log α + H̄. None where |log α| < ENTROPY_MIN_LOG_ALPHA: α is
     logged in float32, and near α = 1 the ratio would amplify its rounding (past 1e-3 the
     estimate is within ~1e-3 nats; tests/test_sb3_learner.py measures it). Per update for
-    gradient_steps=1 (the SPEC's); SB3 logs the mean over a train call's steps, so with more
+    gradient_steps=1 (experiment §7's); SB3 logs the mean over a train call's steps, so with more
     steps it is the ratio of two means, an approximation."""
     if not (math.isfinite(alpha) and alpha > 0 and math.isfinite(loss_alpha)):
         return None  # the NaN stop judges α and its loss themselves
@@ -105,7 +107,7 @@ def check(cfg: DictConfig, seeds: list[int] | None) -> None:
 
 class MirroredReplayBuffer(_ReplayBuffer):
     """SB3's `ReplayBuffer` whose `add` also stores the left-right mirror of each transition
-    (SPEC §7: legs swapped in observation, next observation and action; reward unchanged).
+    (experiment §7: legs swapped in observation, next observation and action; reward unchanged).
     obs_perm, action_perm: index lists from `muscoord.mirror.mirror_indices`."""
 
     def __init__(self, *args, obs_perm, action_perm, **kwargs):
@@ -220,11 +222,13 @@ def train(folders: list[RunFolder], device, cleanup, stop: StopSignals, on_accep
         gym_env.reset(seed=seed)  # the run's episode stream, then on from its episode count
         legged._episode[:] = state["train_episodes"]
         resumed = (int(state["frames"]), float(state["wall_time_s"]), used.name)
+    record_precision(folder, "fp32", PRECISION_REASON, device, frames=0 if resumed is None else resumed[0])
     model.set_logger(Logger(folder=None, output_formats=[]))  # its values are read, not printed
     bound = upper_bound(legged.control_hz, float(cfg.task.episode_seconds), float(cfg.task.target_velocity))
     record = RunRecord.open(folder, list(legged.term_names), bound, resumed, cleanup, loss_mean=numpy_mean)
     periodic_seed, final_seed = eval_seeds(seed, int(cfg.eval.seed_offset))[:2]
-    identity_of_run = {**identity(cfg), "algo": NAME, "body_mass_kg": round(float(legged.body.model.body_mass.sum()), 4)}
+    identity_of_run = {**identity(cfg), "algo": NAME, "body_mass_kg": round(float(legged.body.model.body_mass.sum()), 4),
+                       "precision": "fp32", "precision_reason": PRECISION_REASON}
     run = _Steps(record, model, gym_env, eval_env, periodic_seed, stop, final_seed, identity_of_run)
     if record.frames < total:
         model.learn(total - record.frames, callback=run.callback(), log_interval=None,
