@@ -6,6 +6,8 @@ one-line ConfigError naming it and the allowed ones, before any folder is made.
 
 from __future__ import annotations
 
+import difflib
+
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import InterpolationResolutionError
 
@@ -27,6 +29,61 @@ def legacy_key_refusal(key: str, value) -> str:
     own = f"; the packed learner's own: {PACKED_COUNTERPARTS[key]}" if key in PACKED_COUNTERPARTS else ""
     return (f"algo.{key}={value}: runs train with the packed learner (muscoord/packed_sac.py), which has no {key}; "
             f"it configures the TorchRL SACLoss reference of `python -m runners.bench train` only. Drop algo.{key}{own}")
+
+
+def unknown_key(cfg: DictConfig, key: str) -> str | None:
+    """None when the dotted `key` names a key of the composed `cfg` (its hydra node left out);
+    else why not, in one line naming the closest key there is (`total_frame`: total_frames,
+    `eval.interva`: eval.interval, `terrain`: task.terrain). For runners.train's check of a
+    command line's `key=value` before Hydra composes it (Hydra's answer: five lines, exit 1).
+    A key below a null or interpolated value is not judged here (None)."""
+    tree = OmegaConf.to_container(cfg, resolve=False)
+    node, parts = tree, key.split(".")
+    for depth, part in enumerate(parts):
+        if isinstance(node, dict) and part in node:
+            node = node[part]
+            continue
+        if isinstance(node, list) and part.isdigit() and int(part) < len(node):
+            node = node[int(part)]
+            continue
+        if node is None or isinstance(node, str) and "${" in node:
+            return None
+        where = ".".join(parts[:depth])
+        if not isinstance(node, (dict, list)):
+            return f"{where} is a value ({node!r}), not a group of keys: no key {key}"
+        return f"no key {key} in the config{_closest(tree, parts[:depth], part, key)}"
+    return None
+
+
+def _closest(tree: dict, prefix: list[str], part: str, key: str) -> str:
+    """'; did you mean X?' for the key nearest to `key`: a sibling spelt alike, else a key
+    of that last name elsewhere, else the nearest dotted path (difflib); else the siblings."""
+    siblings = {}
+    node = tree
+    for p in prefix:
+        node = node[p] if isinstance(node, dict) else node[int(p)]
+    if isinstance(node, dict):
+        siblings = {str(k): ".".join([*prefix, str(k)]) for k in node}
+    paths = list(_paths(tree))
+    near = difflib.get_close_matches(part, list(siblings), n=1, cutoff=0.6)
+    if near:
+        return f"; did you mean {siblings[near[0]]}?"
+    same_name = [p for p in paths if p.rsplit(".", 1)[-1] == part]
+    if same_name:
+        return f"; did you mean {same_name[0]}?"
+    near = difflib.get_close_matches(key, paths, n=1, cutoff=0.6)
+    if near:
+        return f"; did you mean {near[0]}?"
+    return f"; {'.'.join(prefix) or 'the top level'} has: {', '.join(siblings)}" if siblings else ""
+
+
+def _paths(node, prefix=""):
+    """Every dotted key of a plain config tree, parents before children."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            path = f"{prefix}{k}"
+            yield path
+            yield from _paths(v, path + ".")
 
 
 def resolve_device(name: str) -> torch.device:

@@ -1,7 +1,7 @@
 """Where the Hydra config lives and how its groups are read outside Hydra.
 
 `conf/` (the repository's top-level folder, built into the package `muscoord.conf`) is the
-single source of every number of the SPEC. `make_env` reads the same group files that
+single source of every number of the experiment (docs/experiment.md). `make_env` reads the same group files that
 `python -m runners.train` composes, so the Python API and the command line build the same env.
 """
 
@@ -127,7 +127,7 @@ def check_device_name(name) -> str:
 
 
 def discount(c_nu, control_hz) -> float:
-    """γ = 1 - c_ν / ν_c (SPEC §7): the discount per control period."""
+    """γ = 1 - c_ν / ν_c (experiment §7): the discount per control period."""
     if isinstance(control_hz, bool) or not isinstance(control_hz, (int, float)) or control_hz <= 0:
         raise frequency_error(control_hz)  # freq=0 or a negative one, before a division by it
     gamma = 1.0 - float(c_nu) / float(control_hz)

@@ -40,18 +40,25 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m runners.grid", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("experiment", help="experiment=<name>: " + ", ".join(experiments()))
-    parser.add_argument("overrides", nargs="*", help="extra overrides, as for runners.train")
+    parser.add_argument("overrides", nargs="*", help="extra overrides, as for runners.train: the launch's own, "
+                        "hydra/launcher=... and hydra.launcher.* included")
     parser.add_argument("--summary", action="store_true", help="print only the counts")
     args = parser.parse_args(argv)
     name = args.experiment.removeprefix("experiment=")
     try:
         jobs = grid_jobs(name, args.overrides)
-        runs = grid_runs(name, jobs, [o for o in args.overrides if o.lstrip("+~").startswith("hydra.")])
+        # hydra/launcher=joblib and hydra.launcher.n_jobs=4 as well as hydra.sweep.dir=...: the
+        # launch's own hydra overrides compose with every job (its folders are hydra.sweep's)
+        runs = grid_runs(name, jobs, [o for o in args.overrides if o.lstrip("+~").startswith(("hydra.", "hydra/"))])
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     except HydraException as err:  # a config group option that does not exist, a bad override
-        print(f"error: {hydra_line(err)}", file=sys.stderr)
+        hint = ""
+        if "'hydra.launcher." in str(err) and not any(o.startswith("hydra/launcher=") for o in args.overrides):
+            hint = ("; Hydra's basic launcher has no such option: name the launcher it belongs to, e.g. "
+                    "hydra/launcher=joblib hydra.launcher.n_jobs=4, as for the launch")
+        print(f"error: {hydra_line(err)}{hint}", file=sys.stderr)
         sys.exit(2)
     counts = {"done": 0, "partial": 0, "pending": 0}
     for run in runs:

@@ -16,7 +16,8 @@ Exit codes (every failure is one line on stderr, `error: ...`):
     1    the run failed: a NaN loss stopped it (the last good checkpoint kept), or a file
          could not be written (e.g. no space left on device); a pack: a member stopped so
          (the others finished)
-    2    refused at start: a bad config value, a folder holding another config (or any run
+    2    refused at start: a bad config value or a mistyped key (`total_frame=100`, named with
+         the closest key there is), a folder holding another config (or any run
          with resume=never), a folder that is not writable; a rejected config leaves no folder.
          A multirun (-m): every job checked before the first starts (hydra_plugins/
          muscoord_sweeper), one line per refused job, nothing written
@@ -35,12 +36,12 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 # Only what checks a config is imported here: torch, TorchRL, MuJoCo and the learners
 # (muscoord.train, ~5 s) load in `main` once the config's values have passed `validate`, so
 # that a bad value is refused in about a second.
-from muscoord.checks import LEGACY_LEARNER_KEYS, legacy_key_refusal, validate
+from muscoord.checks import LEGACY_LEARNER_KEYS, legacy_key_refusal, unknown_key, validate
 from muscoord.config import CONF_DIR, ConfigError, check_choice, group_options
 from muscoord.packing import command_line_seeds, override_keys, pack_folders
 from muscoord.runlock import FolderInUse
@@ -147,6 +148,59 @@ def refuse_unknown_options(argv) -> None:
             sys.exit(EXIT_REFUSED)
 
 
+def refuse_unknown_keys(argv) -> None:
+    """`total_frame=100`, `eval.interva=5`, `algo.lr_x=1`: one line naming the key and the
+    closest one there is (muscoord.checks.unknown_key), exit code 2, before Hydra composes
+    (Hydra's own answer is five lines and exit code 1, the code of a failed run). The keys
+    are looked up in the config of the command line's groups (controller=fi, experiment=...),
+    composed once here (~0.2 s, no torch); a key under a group that a sweep varies (`-m
+    controller=mc,fi`, or an experiment's hydra.sweeper.params) is left to the sweeper's check
+    of each job, and `+key=value` (Hydra's append), `~key` and hydra.* to Hydra."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.core.override_parser.types import OverrideType
+    from hydra.errors import HydraException
+
+    items = [a for a in argv if "=" in a and not a.startswith("-")]
+    try:
+        overrides = OverridesParser.create().parse_overrides(items)
+    except HydraException:
+        return  # a line Hydra cannot parse: its own message says where
+    group = lambda key: "/" in key or (CONF_DIR / key).is_dir()  # noqa: E731
+    keys, kept, swept = [], [], set()
+    for o in overrides:
+        if o.is_hydra_override():
+            continue
+        if group(o.key_or_group):
+            if o.is_sweep_override():
+                swept.add(o.key_or_group)
+            else:
+                kept.append(o.input_line)
+        elif o.type == OverrideType.CHANGE and o.package is None:
+            keys.append((o.key_or_group, o.input_line))
+        elif not o.is_sweep_override():
+            kept.append(o.input_line)  # +key=..., ~key: they shape the config the keys are looked up in
+    if not keys:
+        return
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose("config", overrides=kept, return_hydra_config=True)
+    except Exception:  # noqa: BLE001 - whatever stops this composition, Hydra's own will say it
+        return
+    params = cfg.hydra.sweeper.get("params") or {}
+    swept |= {str(k) for k in params if group(str(k))}
+    with open_dict(cfg):
+        del cfg["hydra"]
+    for key, line in keys:
+        if key.split(".")[0] in swept:
+            continue
+        why = unknown_key(cfg, key)
+        if why:
+            add = f"+{line} adds it; " if why.startswith("no key") else ""
+            print(f"error: {line}: {why} ({add}python -m runners.train --cfg job lists every key)", file=sys.stderr)
+            sys.exit(EXIT_REFUSED)
+
+
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
 def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
@@ -208,5 +262,6 @@ def register_sweeper() -> None:
 if __name__ == "__main__":
     refuse_legacy_keys(sys.argv[1:])
     refuse_unknown_options(sys.argv[1:])
+    refuse_unknown_keys(sys.argv[1:])
     register_sweeper()
     main()

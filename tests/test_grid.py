@@ -1,9 +1,7 @@
 """Issue 4: the experiment grids expand to exactly the SPEC §8 runs; issue 12 item 6: each
 job packs the seeds of its cell, and every member runs in the folder its solo run used."""
 
-import csv
 import itertools
-import json
 import os
 import subprocess
 import sys
@@ -207,55 +205,8 @@ def test_job_folders_equal_one_composition_per_job():
 
 
 # ---------------------------------------------------------------------------- a real packed grid
-TINY = ["total_frames=60", "algo.warmup_frames=30", "eval.interval=30", "eval.episodes=1",
-        "checkpoint.interval=30", "eval.final_episodes=1", "eval.final_stochastic=false"]
-SMOKE = ["runners.train", "-m", "experiment=smoke_grid", "hydra/launcher=joblib", *TINY]
-
-
-def files_of(root: Path) -> dict:
-    """Every file below root: (size, mtime_ns, content) by path."""
-    return {p: (p.stat().st_size, p.stat().st_mtime_ns, p.read_bytes()) for p in root.rglob("*") if p.is_file()}
-
-
-@pytest.fixture(scope="module")
-def smoke_grid_run(tmp_path_factory):
-    """`python -m runners.train -m experiment=smoke_grid hydra/launcher=joblib` at a tiny budget."""
-    cwd = tmp_path_factory.mktemp("smoke_grid")
-    proc = run_cli(SMOKE, cwd, timeout=300)
-    return cwd, proc
-
-
-def test_packed_smoke_grid_trains_every_member_in_its_folder(smoke_grid_run):
-    cwd, proc = smoke_grid_run
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    runs = grid_runs("smoke_grid", grid_jobs("smoke_grid", TINY))
-    assert len(runs) == 8
-    for run in runs:
-        folder = cwd / run.folder
-        results = json.loads((folder / "results.json").read_text())
-        assert results["seed"] == run.seed and results["episodes"] == 1
-        saved = (folder / "config.yaml").read_text()
-        assert f"seed: {run.seed}\n" in saved and "total_frames: 60\n" in saved
-        assert (cwd / run.pack / "pack.log").exists()  # the pack's own record, beside its members
-        with (folder / "metrics.csv").open() as f:
-            last = list(csv.DictReader(f))[-1]
-        assert last["frames"] == "60" and float(last["loss_qvalue"]) > 0  # it learned past its warm-up
-    assert sorted(p.name for p in (cwd / "outputs/smoke/monoped/nominal/10hz/fi300").iterdir()) == \
-        ["seed0", "seed1", "seeds0-1"]
-    listing = run_cli(["runners.grid", "experiment=smoke_grid", *TINY, "--summary"], cwd)
-    assert listing.stdout.strip() == "smoke_grid: 4 jobs (4 packs), 8 runs: 8 done, 0 partial, 0 pending"
-
-
-def test_packed_smoke_grid_rerun_repeats_nothing(smoke_grid_run):
-    cwd, first = smoke_grid_run
-    assert first.returncode == 0, first.stderr[-2000:]
-    sweep = cwd / "outputs/smoke"
-    before = {p: v for p, v in files_of(sweep).items() if p.name != "multirun.yaml"}  # Hydra rewrites that one
-    proc = run_cli(SMOKE, cwd, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    after = {p: v for p, v in files_of(sweep).items() if p.name != "multirun.yaml"}
-    assert after == before  # no file written, touched or added: every member skipped
-    assert (proc.stdout + proc.stderr).count("is complete (results.json present): nothing to do") == 8
+# The smoke grid trained for real, every member in its solo folder, and its rerun writing nothing:
+# tests/test_quickstart.py, which runs docs/index.md's quick start (that grid, its listing, its report).
 
 
 def test_study_cells_compose_to_their_frequency_condition_and_controller():

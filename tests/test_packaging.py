@@ -2,9 +2,11 @@
 
 Builds a wheel of the checkout into a temp dir (no network, no build isolation), installs
 it with --no-deps into a fresh venv that sees this environment's site-packages (torch,
-torchrl, mujoco ...), then from a temp working directory runs `make_env` for one step and
-`python -m runners.train --cfg job` in that venv, checking the venv's muscoord is the one
-imported and not the checkout's (the editable install's finder is visible there too).
+torchrl, mujoco ...; this environment a venv, as the README installs, or the system Python),
+then from a temp working directory runs `make_env` for one step and `python -m runners.train
+--cfg job` in that venv, checking the venv's muscoord is the one imported and not the
+checkout's (the editable install's finder is visible there too). And CI installs as the
+README says (issue 29 item 6).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import os
 import shutil
 import subprocess
 import sys
+import sysconfig
 import venv
 import zipfile
 from pathlib import Path
@@ -37,6 +40,27 @@ def _run(cmd, cwd, timeout=120) -> subprocess.CompletedProcess:
     return done
 
 
+def site_dirs(python) -> list[str]:
+    """The site-packages folders of the interpreter `python` (purelib and platlib)."""
+    code = "import sysconfig; print(sysconfig.get_path('purelib')); print(sysconfig.get_path('platlib'))"
+    out = subprocess.run([str(python), "-c", code], capture_output=True, text=True, check=True, env=_clean_env()).stdout
+    return list(dict.fromkeys(out.split()))
+
+
+def see_this_environment(python) -> None:
+    """Let the new venv of `python` see this environment's packages (torch, torchrl, mujoco ...).
+
+    system_site_packages=True shows it the *base* interpreter's site-packages only: run from a
+    venv (as most users install), this venv's own packages stay invisible there (issue 29:
+    `ModuleNotFoundError: No module named 'omegaconf'`). A .pth file in the new venv names this
+    environment's site-packages, after the new venv's own, so the installed wheel comes first.
+    Its .pth files are not run (a plain path line), so the editable install's finder of this
+    environment, which would serve the checkout's muscoord, stays out."""
+    ours = [d for d in dict.fromkeys([sysconfig.get_path("purelib"), sysconfig.get_path("platlib")]) if d]
+    inner = site_dirs(python)
+    (Path(inner[0]) / "outer-environment.pth").write_text("".join(f"{d}\n" for d in ours if d not in inner))
+
+
 @pytest.fixture(scope="module")
 def wheel_venv(tmp_path_factory):
     """(wheel path, venv python) with the checkout's wheel installed, no deps."""
@@ -55,6 +79,7 @@ def wheel_venv(tmp_path_factory):
     env_dir = tmp / "venv"
     venv.create(env_dir, system_site_packages=True, with_pip=False)
     python = env_dir / "bin" / "python"
+    see_this_environment(python)
     # The outer pip installs into the venv's prefix: --ignore-installed so the editable
     # muscoord of this environment is neither taken as satisfying it nor uninstalled.
     _run([python, "-m", "pip", "install", "--no-deps", "--no-index", "--ignore-installed", "-q", str(wheel)],
@@ -88,6 +113,9 @@ def test_installed_wheel_runs_outside_checkout(wheel_venv, tmp_path):
         "assert td['next', 'observation'].isfinite().all()\n"
         "print(muscoord.__file__); print(runners.__file__); print(c.CONF_DIR)\n"
     )
+    seen = _run([python, "-c", "import sys; print('\\n'.join(sys.path))"], cwd=work).stdout.split("\n")
+    ours = sysconfig.get_path("purelib")
+    assert ours in seen, f"the venv does not see this environment's packages ({ours}): {seen}"
     lines = _run([python, "-c", probe], cwd=work).stdout.strip().splitlines()[-3:]
     venv_root = env_dir.resolve()
     for shown in lines:
@@ -105,3 +133,25 @@ def test_installed_wheel_runs_outside_checkout(wheel_venv, tmp_path):
                              capture_output=True, text=True, timeout=120)
     assert refused.returncode == 2 and "error: job #1 (freq=7): freq 7 Hz" in refused.stderr, refused.stderr[-2000:]
     assert not (work / "outputs").exists()
+
+
+def readme_top_lines() -> list[str]:
+    """The two commands the README opens with, their comments taken off."""
+    text = (REPO / "README.md").read_text()
+    fence = text[text.index("```bash\n") + len("```bash\n"):]
+    return [line.split("   #")[0].strip() for line in fence[:fence.index("```")].splitlines()]
+
+
+def test_ci_installs_as_the_readme_says():
+    """The README's first line makes a venv, installs into it and trains; its second runs the
+    tests. .ci/run runs the same install (the first line without the training) and the same
+    test command, so CI runs what a user runs."""
+    install, tests = readme_top_lines()
+    steps = [s.strip() for s in install.split("&&")]
+    assert steps[0].startswith("python -m venv ") and steps[1].startswith(". ") and steps[-1] == "python -m runners.train"
+    assert 'python -m pip install -e ".[dev]"' in steps
+    assert tests == "python -m pytest -q -n auto"
+    ci = [line.strip() for line in (REPO / ".ci" / "run").read_text().splitlines()]
+    assert " && ".join(steps[:-1]) in ci, f".ci/run does not install as the README says: {' && '.join(steps[:-1])}"
+    assert tests in ci
+    assert ci.index(" && ".join(steps[:-1])) < ci.index(tests)
