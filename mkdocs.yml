@@ -11,8 +11,10 @@ theme:
 
 nav:
   - Home: index.md
+  - The experiment: experiment.md
   - Training: training.md
   - Experiments: experiments.md
+  - Fidelity, the headline row: fidelity.md
   - Gymnasium and stable-baselines3: gym-sb3.md
   - Configuration: configuration.md
   - Python API: api.md

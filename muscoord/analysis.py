@@ -1,4 +1,4 @@
-"""Analysis figures of trained policies (SPEC §8), from episodes with the 600 Hz trace.
+"""Analysis figures of trained policies (docs/experiment.md §8), from episodes with the 600 Hz trace.
 
 - `velocity_figure`: ẋ(t) on flat ground for one or more policies, falls marked.
 - `impedance_figure`: θ(t) against θ_eq(t) per joint at 600 Hz, k(t) beneath.

@@ -1,4 +1,4 @@
-"""What a run records while it trains, the same for every learner (SPEC §7-8).
+"""What a run records while it trains, the same for every learner (docs/experiment.md §7-§8).
 
     record = RunRecord.open(folder, terms, bound, resumed=(frames, wall, file) | None)
     record.frames += 1; record.add_episode(...); record.record_losses({...})   # per step / update
@@ -180,7 +180,7 @@ class RunRecord:
         return self.frames // every > self.checked // every
 
     def due(self, stop_requested: bool = False) -> Due:
-        """What this step owes (SPEC §8 cadence); marks the frames as checked."""
+        """What this step owes (experiment §8 cadence); marks the frames as checked."""
         cfg = self.cfg
         evaluated = self.crossed(int(cfg.eval.interval))
         checkpoint = (self.crossed(int(cfg.checkpoint.interval)) or self.frames >= int(cfg.total_frames)
@@ -221,7 +221,7 @@ class RunRecord:
                     self.logger.log_scalar(key, value, step=self.frames)
 
     def after_frame(self, stop_requested: bool, *, periodic_evaluation, save_checkpoint, budget_evaluation) -> Due:
-        """What follows a frame, the same for every learner (SPEC §8 cadence): the metrics row
+        """What follows a frame, the same for every learner (experiment §8 cadence): the metrics row
         (with `periodic_evaluation()`, an `evaluate` result, when one is due), the checkpoint
         (`save_checkpoint()`), and at a budget of eval.at_frames below total_frames the full
         evaluation (`budget_evaluation()`, on any frame, a row's or not). Returns what was due."""
@@ -274,7 +274,7 @@ class RunRecord:
 
 def full_evaluation(folder: RunFolder, policy, eval_env, final_seed: int, results: dict, *, start: float,
                     rng_seed: int | None = None) -> tuple[dict, dict, dict | None]:
-    """(results, deterministic result, stochastic result or None): SPEC §8's evaluation of
+    """(results, deterministic result, stochastic result or None): experiment §8's evaluation of
     `policy` on the run's fresh terrains (`final_seed`), eval.final_episodes of them,
     deterministic and, with eval.final_stochastic, sampled. `results`: the run's identity,
     completed here. `rng_seed`: the sampled actions draw from torch's generator seeded so,

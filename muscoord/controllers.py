@@ -1,4 +1,4 @@
-"""Controllers FI-k, MO, MC: the policy's normalized action as an impedance command (SPEC §4).
+"""Controllers FI-k, MO, MC: the policy's normalized action as an impedance command (docs/experiment.md §4).
 
 `ImpedanceController` is a TorchRL transform whose inverse maps the policy's
 `action` in [-1, 1]^d_a onto the base env's physical `command`

@@ -1,4 +1,4 @@
-"""The batched MuJoCo env of one body: impedance commands in, physics out (SPEC §2, §3, §6).
+"""The batched MuJoCo env of one body: impedance commands in, physics out (docs/experiment.md §2, §3, §6).
 
 `LeggedEnv` is a TorchRL `EnvBase` with `batch_size=[num_envs]`. Its action, under the
 key `command`, is the *physical* impedance command of every env, [num_envs, n_joints + n_pairs]:
@@ -230,7 +230,7 @@ class LeggedEnv(EnvBase):
         return self.batch_size[0]
 
     def state_from_physics(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
-        """s = [qpos without x, clip(qvel)]: float32 [B, n_state] (SPEC §5), from [B, nq], [B, nv]."""
+        """s = [qpos without x, clip(qvel)]: float32 [B, n_state] (experiment §5), from [B, nq], [B, nv]."""
         nq1, clip = qpos.shape[-1] - 1, self.qvel_clip
         state = np.empty((qpos.shape[0], self.n_state), dtype=np.float32)
         state[:, :nq1] = qpos[:, 1:]
@@ -251,7 +251,7 @@ class LeggedEnv(EnvBase):
         """The fore-aft order of the feet after a separation d [B] (m), from the last order [B].
 
         +1 (left ahead) once d > δ, -1 (right ahead) once d < -δ, else the last order,
-        δ = task.cross_margin (SPEC §6). 0 means no order yet: a reset with |d| <= δ
+        δ = task.cross_margin (experiment §6). 0 means no order yet: a reset with |d| <= δ
         (legs together) has none, and the first order taken after it is not a flip.
         """
         margin = self.cross_margin
@@ -393,7 +393,7 @@ class LeggedEnv(EnvBase):
         return unstable
 
     def _reward_terms(self, trace: np.ndarray, velocity: np.ndarray, healthy: np.ndarray, out: np.ndarray) -> None:
-        """Each term of self.term_names (SPEC §6) into its row of out [n_terms, B], from the
+        """Each term of self.term_names (experiment §6) into its row of out [n_terms, B], from the
         sensor trace [B, N, ns], the mean forward velocity [B] (m/s) and healthy [B] (bool)."""
         s, w, vd, n = self.body.sensors, self.weights, self.target_velocity, self.n_step
         out[0] = healthy

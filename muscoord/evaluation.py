@@ -1,4 +1,4 @@
-"""Evaluate a policy on batched episodes (SPEC §8), and the terrain seeds evaluations use.
+"""Evaluate a policy on batched episodes (docs/experiment.md §8), and the terrain seeds evaluations use.
 
 Success = reaching the 20 s limit without a fall; normalized return = return / U with
 U = (1 + ẋ_d) · T · ν_c (perfect tracking every control step of a T-second episode:

@@ -1,4 +1,5 @@
-"""metrics.csv: one row per collected batch, appended and flushed as it comes.
+"""metrics.csv: one row every `metrics_interval` frames, plus a row at each periodic evaluation,
+checkpoint and stop (`muscoord.bookkeeping`), appended and flushed as it comes.
 
 A kill in the middle of an append can leave a torn last row (a line without its end, missing
 fields, a frames value that is not a number). `truncate_after`, called on resume, keeps only

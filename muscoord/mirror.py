@@ -1,4 +1,4 @@
-"""Left-right mirroring of biped transitions (SPEC §7).
+"""Left-right mirroring of biped transitions (docs/experiment.md §7).
 
 Swapping the legs permutes the observation's joint entries and the action's joint and
 pair entries; the reward is unchanged. `mirror_indices` gives those permutations for

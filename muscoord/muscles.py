@@ -1,4 +1,4 @@
-"""Muscle pairs: which joints each spans, and the impedance they put on the joints (SPEC §3).
+"""Muscle pairs: which joints each spans, and the impedance they put on the joints (docs/experiment.md §3).
 
 Each pair p is a spring-damper of stiffness k_p (Nm/rad) and damping
 d_p = sqrt(c_kd k_p) (Nms/rad) acting on the sum of the angles it spans. With the

@@ -1,4 +1,4 @@
-"""Observation conditions as TorchRL transforms: what the policy sees (SPEC §5).
+"""Observation conditions as TorchRL transforms: what the policy sees (docs/experiment.md §5).
 
 The base env emits the full state s_t. A condition composes
 - TorchRL's `LastAction` (the previous normalized action a_{t-1}, zeros at reset),

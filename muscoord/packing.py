@@ -57,7 +57,7 @@ def check_pack(cfg: DictConfig, seeds, run_dirs) -> tuple[list[int], list[Path]]
         raise ConfigError(f"run folders {[str(d) for d in run_dirs]} repeat a folder: each member needs its own")
     if int(cfg.num_envs) != 1:
         raise ConfigError(f"num_envs={cfg.num_envs}: training runs one env per seed (one update right after each "
-                          f"env step, SPEC §7); to step more envs, train more seeds together: seeds=[0,1,2,3,4]")
+                          f"env step, experiment §7); to step more envs, train more seeds together: seeds=[0,1,2,3,4]")
     return seeds, run_dirs
 
 

@@ -1,4 +1,4 @@
-"""K replay buffers in one storage (`PackedReplay`), one per member of a pack (SPEC §7).
+"""K replay buffers in one storage (`PackedReplay`), one per member of a pack (docs/experiment.md §7).
 
 Each member writes and samples its own rows with its own generator, so what it samples
 does not depend on the pack it trains in.

@@ -1,4 +1,4 @@
-"""Validate a task config (conf/task/*.yaml): the body and the task as data (SPEC §2, §5, §6).
+"""Validate a task config (conf/task/*.yaml): the body and the task as data (docs/experiment.md §2, §5, §6).
 
 `validate_task(task)` raises ConfigError naming the bad key, its value and what is
 allowed, before anything is compiled or simulated.

@@ -1,4 +1,4 @@
-# stable-baselines3's SAC on the Gymnasium env (muscoord/learners/sb3.py), with the SPEC §7
+# stable-baselines3's SAC on the Gymnasium env (muscoord/learners/sb3.py), with the docs/experiment.md §7
 # settings: python -m runners.train algo=sb3_sac ... (needs the bench extra: stable-baselines3)
 name: sb3_sac               # muscoord.train hands a run with this name to muscoord.learners.sb3
 run_suffix: -sb3            # run folder .../<controller>-sb3/seed<s> and run_name: apart from algo=sac's

@@ -1,6 +1,6 @@
 # @package _global_
-# The biped grid of SPEC §8: 6 controllers x 3 frequencies x 2 conditions x 5 seeds = 180 runs,
-# launched as 36 jobs, each the 5 seeds of one cell packed in one process (muscoord.pack).
+# The biped grid of docs/experiment.md §8: 6 controllers x 3 frequencies x 2 conditions x 5 seeds = 180 runs,
+# launched as 36 jobs, each the 5 seeds of one cell packed in one process (muscoord.learners.packed).
 #   python -m runners.train -m experiment=biped_grid hydra/launcher=joblib
 defaults:
   - override /task: biped

@@ -15,7 +15,7 @@
 defaults:
   - override /task: monoped
 
-frames_per_batch: 1         # SPEC §7 for both learners: one gradient step right after each env step
+frames_per_batch: 1         # docs/experiment.md §7 for both learners: one gradient step right after each env step
 eval:
   at_frames: [50000, 100000]
 

@@ -1,7 +1,7 @@
 # @package _global_
 # Body-mass sensitivity: {MC, MO, FI300, FI900} x density {1000 (Hopper's 15.8 kg),
 # 2000, 4500 (the default, about 71 kg)} kg/m^3 x 3 Hz nominal x 5 seeds = 60 runs, launched as
-# 12 jobs, each the 5 seeds of one cell packed in one process (muscoord.pack).
+# 12 jobs, each the 5 seeds of one cell packed in one process (muscoord.learners.packed).
 #   python -m runners.train -m experiment=mass_sensitivity hydra/launcher=joblib
 #   python -m runners.report outputs/mass_sensitivity        # mass_sensitivity.md / .png
 defaults:

@@ -1,7 +1,7 @@
 # @package _global_
-# The monoped grid of SPEC §8: 6 controllers x 4 frequencies x 5 conditions x 5 seeds = 600 runs,
+# The monoped grid of docs/experiment.md §8: 6 controllers x 4 frequencies x 5 conditions x 5 seeds = 600 runs,
 # launched as 120 jobs: each trains the 5 seeds of one cell as a pack in one process
-# (muscoord.pack), every seed in its own folder .../<controller>/seed<s>.
+# (muscoord.learners.packed), every seed in its own folder .../<controller>/seed<s>.
 #   python -m runners.train -m experiment=monoped_grid hydra/launcher=joblib
 #   ... seeds=null seed=0,1,2,3,4     # the same 600 runs as 600 solo jobs (one seed per process)
 defaults:

@@ -1,6 +1,6 @@
 # @package _global_
 # A tiny grid to try the machinery: 2 controllers x 2 frequencies x 2 seeds = 8 runs of
-# 400 control steps each, launched as 4 jobs of 2 seeds packed (muscoord.pack; one update
+# 400 control steps each, launched as 4 jobs of 2 seeds packed (muscoord.learners.packed; one update
 # per env step, frames_per_batch 1). About a minute in all. Not a result.
 #   python -m runners.train -m experiment=smoke_grid hydra/launcher=joblib
 defaults:

@@ -1,2 +1,2 @@
-# o_t = s_t, the full state (SPEC §5)
+# o_t = s_t, the full state (docs/experiment.md §5)
 name: nominal

@@ -1,2 +1,2 @@
-# o_t = [z, φ_b, joint angles, ẋ, ż]: no angular velocities (SPEC §5)
+# o_t = [z, φ_b, joint angles, ẋ, ż]: no angular velocities (docs/experiment.md §5)
 name: partial

@@ -1,4 +1,4 @@
-# The biped body (Walker2d-v4 without feet) and its walking task (SPEC §2, §5, §6).
+# The biped body (Walker2d-v4 without feet) and its walking task (docs/experiment.md §2, §5, §6).
 name: biped
 mjcf: biped.xml
 joints: [hip_left, knee_left, hip_right, knee_right]

@@ -1,8 +1,8 @@
-# The monoped body and its hopping task (SPEC §2, §5, §6). Every number of the
+# The monoped body and its hopping task (docs/experiment.md §2, §5, §6). Every number of the
 # experiment lives here; the code reads it from this file and nowhere else.
 name: monoped
 mjcf: monoped.xml            # muscoord/bodies/<mjcf>: Hopper-v4 geometry
-joints: [hip, knee, ankle]   # actuated joints, SPEC order
+joints: [hip, knee, ankle]   # actuated joints, in experiment §2's order
 # Biarticular pairs, by joint name; each is a servo on a fixed tendon of both joints.
 biarticular: [[hip, knee], [knee, ankle]]
 observation_conditions: [nominal, delayed, partial, delayed_partial, substituted]

@@ -1,7 +1,7 @@
-<!-- muscoord biped: the Gymnasium Walker2d-v4 geometry without feet or ankles (SPEC §2).
+<!-- muscoord biped: the Gymnasium Walker2d-v4 geometry without feet or ankles (docs/experiment.md §2).
      Torso capsule r=0.05 from z=1.45 to 1.05; per leg a thigh r=0.05 to z=0.6 and a shank
      r=0.04 to z=0.1 whose rounded tip is the foot. Axes and sign conventions as the monoped.
-     Joints in SPEC order: left hip, left knee, right hip, right knee. -->
+     Joints in experiment §2's order: left hip, left knee, right hip, right knee. -->
 <mujoco model="muscoord_biped">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.0016666666666666668" integrator="Euler"/>

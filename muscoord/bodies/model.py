@@ -1,6 +1,6 @@
 """Compile a body's MJCF with the task config's numbers; draw its terrain.
 
-The XML files beside this module hold the bodies' structure (SPEC §2). What the task
+The XML files beside this module hold the bodies' structure (docs/experiment.md §2). What the task
 config sets is applied here through `mujoco.MjSpec` before compiling: segment lengths
 and radii, start height, geom density (x mass_scale, which scales every mass and
 inertia alike) and friction, and the terrain height field (x extent, sample spacing). For
@@ -29,7 +29,7 @@ ROOT_JOINTS = ("rootx", "rootz", "rooty")  # planar root: slide x, slide z, hing
 class BodyModel:
     """A compiled body and the indices the env needs.
 
-    model: the MjModel; joints: actuated joint names in SPEC order; pairs: the
+    model: the MjModel; joints: actuated joint names in experiment §2's order; pairs: the
     joint indices each muscle pair spans, monoarticular pairs first (one per joint,
     same order) then biarticular ones; sensor slices into `sensordata` for the
     substep trace (`angle`, `velocity`, `torque` [n_joints each], `ground` [n_legs]

@@ -1,4 +1,4 @@
-<!-- muscoord monoped: the Gymnasium Hopper-v4 geometry in local coordinates (SPEC §2).
+<!-- muscoord monoped: the Gymnasium Hopper-v4 geometry in local coordinates (docs/experiment.md §2).
      Torso capsule r=0.05 from z=1.45 to 1.05, thigh r=0.05 to z=0.6, shank r=0.04 to z=0.1,
      foot r=0.06 from x=-0.13 to 0.26 at z=0.1. Joint axes (0,-1,0) as Hopper: hip > 0 flexes
      the thigh forward, knee < 0 flexes, knee > 0 hyperextends. Root hinge axis (0,1,0):

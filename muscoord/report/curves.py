@@ -25,7 +25,7 @@ SPARE = ["tab:brown", "tab:pink", "tab:olive", "tab:gray", "black", "gold"]
 
 
 def colour(controller: str, others: list[str]) -> str:
-    """The fixed colour of a SPEC controller (of any learner), else the next spare one by `others` order."""
+    """The fixed colour of a study controller (experiment §4) (of any learner), else the next spare one by `others` order."""
     tag = grid.split_key(controller)[0]
     if tag in COLOURS:
         return COLOURS[tag]

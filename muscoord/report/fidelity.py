@@ -11,6 +11,7 @@ Torch-free, as the rest of muscoord.report.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -73,9 +74,11 @@ def _label(tag: str) -> str:
     return grid.label(tag)
 
 
-def block(table: dict[str, Series], margins: Margins = Margins()) -> str:
-    """The generated part of docs/fidelity.md: the paper's row beside ours, every budget, every seed."""
+def block(table: dict[str, Series], margins: Margins = Margins(), figure_link: str = "img/fidelity.png") -> str:
+    """The generated part of docs/fidelity.md: the figure, the paper's row beside ours, every budget, every seed."""
     lines = [BEGIN, "",
+             f"![Success and normalized return against frames per controller, ours against the paper]({figure_link})",
+             "",
              "### The row beside the paper", "",
              f"At each controller's largest whole budget; *last {LAST}*: the mean over seeds of each seed's mean "
              f"over its last {LAST} budgets (seeds swing between budgets). Reproduced: within ±{WITHIN:g} points "
@@ -204,5 +207,6 @@ def write_page(table: dict[str, Series], page: Path, figure_path: Path, margins:
         raise ConfigError(f"{page} has no generated block: add the lines {BEGIN!r} and {END!r} where it goes")
     head, rest = text.split(BEGIN)
     _, tail = rest.split(END)
-    page.write_text(head + block(table, margins) + tail)
+    link = Path(os.path.relpath(figure_path.resolve(), page.resolve().parent)).as_posix()
+    page.write_text(head + block(table, margins, link) + tail)
     figure(table, figure_path)

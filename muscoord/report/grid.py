@@ -1,6 +1,6 @@
 """The experiment grid: the order of rows and columns, and what a partial grid lacks.
 
-Rows are (freq, condition): frequency descending, then conditions in SPEC order
+Rows are (freq, condition): frequency descending, then conditions in experiment §5 order
 (nominal, delayed, partial, delayed_partial, substituted; others after, by name).
 Columns are controllers: MC MO FI200 FI300 FI600 FI900, then any other seen (FI<k> by k).
 The inferred grid of a task is the product of the controllers, frequencies, conditions
@@ -59,7 +59,7 @@ def algo_label(algo: str) -> str:
 
 
 def controller_key(tag: str) -> tuple:
-    """Order of columns: learner (the default first, then by name), then controller (SPEC order, FI<k> by k)."""
+    """Order of columns: learner (the default first, then by name), then controller (experiment §4 order, FI<k> by k)."""
     tag, algo = split_key(tag)
     learner = (0, "") if algo == DEFAULT_ALGO else (1, algo)
     if tag in CONTROLLERS:
@@ -92,7 +92,7 @@ def tasks(runs: list[Run]) -> list[str]:
 
 
 def columns(runs: list[Run]) -> list[str]:
-    """The six SPEC controllers of each learner seen in `runs` (by_learner's keys; none seen: the
+    """The six study controllers (experiment §4) of each learner seen in `runs` (by_learner's keys; none seen: the
     default learner), then any other controller seen."""
     algos = {split_key(r.controller)[1] for r in runs} or {DEFAULT_ALGO}
     spec = {learner_key(c, a) for a in algos for c in CONTROLLERS}

@@ -5,7 +5,7 @@ scores.npz holds, for every metric of METRICS and every controller, an array
 of that cell has no finished run, under the key "<metric>/<controller>":
 
     cells       [n_cells] str    "<task>/<freq>hz/<condition>", in table order (task, freq
-                                  descending, condition in SPEC order)
+                                  descending, condition in experiment §5 order)
     cell_task, cell_freq, cell_condition   [n_cells]   the same, one field each
     seeds       [n_seeds] int    the row of each seed (every seed with a finished run)
     controllers [n_ctrl] str     controller tags (mc, mo, fi300, ...), column order; a run of another

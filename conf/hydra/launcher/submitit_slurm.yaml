@@ -4,10 +4,13 @@
 # A job killed by its time limit or preempted is requeued (max_num_timeout times) and
 # every member resumes from its own checkpoint, since runners.train resumes by default.
 # Typical overrides: hydra.launcher.partition=cpu hydra.launcher.account=myproj
+# Before a launch (docs/experiments.md, "On a Slurm cluster"): the checkout, its venv and the outputs on storage the
+# compute nodes share; the launch itself waits on the login node until every job ends (run it in tmux or screen).
 _target_: hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher
 submitit_folder: ${hydra.sweep.dir}/.submitit/%j
-timeout_min: 360            # 6 h per pack; 100k frames x 5 learners take ~1.4 h at 1 thread (derived:
-                            # ~10 ms wall per learner-frame, README "How long the study takes")
+timeout_min: 360            # 6 h per pack; 100k frames x 5 learners take ~1.6 h at 2 threads (derived: 8.4 ms
+                            # wall per learner-frame on a 2-core EPYC, plus evaluations; docs/experiments.md
+                            # "How long the study takes", docs/benchmarks.md "Timings at a glance" row E1)
 cpus_per_task: 2            # torch threads of the pack follow this (its K learners' batched matmuls)
 gpus_per_node: null
 tasks_per_node: 1
