@@ -6,8 +6,8 @@
                                 # matmul measures >= FAST_BF16 x its fp32 one (a probe, once per process)
     choose_precision(p, device) # (the precision algo.precision=p trains in, why)
 
-algo.precision=auto picks bf16 only where the bf16 learning verdict (issue 28 item 2,
-`BF16_VERDICT`) found that bf16 learns alike fp32, and there only where `bf16_fast`; anywhere
+algo.precision=auto picks bf16 only where the bf16 learning verdict
+(`BF16_VERDICT`; docs/training.md, Precision) found that bf16 learns alike fp32, and there only where `bf16_fast`; anywhere
 else fp32. The verdict has not been run (it needs a CPU with native bf16), so today auto is
 fp32 everywhere. A run keeps the precision it started with (muscoord.learners.precision).
 
@@ -27,7 +27,7 @@ NATIVE_BF16_FLAGS = ("avx512_bf16", "amx_bf16")  # either: bf16 matmuls in hardw
 FLAGS = ("avx512f", *NATIVE_BF16_FLAGS)
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
 
-# The bf16 learning verdict (issue 28 item 2: 10 paired seeds, MC at 5 Hz substituted, 100k
+# The bf16 learning verdict (10 paired seeds, MC at 5 Hz substituted, 100k
 # frames, bf16 against fp32 on a CPU with native bf16), the one switch of algo.precision=auto:
 #   None       not yet run: auto picks fp32 everywhere (today: no CPU with native bf16 was at hand)
 #   "alike"    bf16 learns as fp32 does: auto picks bf16 where `bf16_fast`, else fp32

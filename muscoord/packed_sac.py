@@ -1,4 +1,4 @@
-"""K independent SAC learners in one process, their layers stacked (SPEC §7, issue 12).
+"""K independent SAC learners in one process, their layers stacked (docs/experiment.md §7).
 
 `PackedSAC` holds K = len(seeds) learners with the maths of TorchRL's
 `SACLoss` v2 on plain tensors (`muscoord/bench/torchrl_sac.py` holds both for the bench): tanh-Normal actor, twin critics, delayed target critics,

@@ -9,7 +9,7 @@ checkpoint (resume=auto), or skips a finished run.
 each member in its solo folder .../seed<s>, Hydra's record and pack.log in
 .../seeds0-1-2-3-4 (with another hydra.run.dir, inside it: <run dir>/seed<s>,
 <run dir>/seeds0-1-2-3-4; muscoord.packing.pack_folders). A solo run is a pack of one:
-either way one update right after each env step (SPEC §7). Everything else is muscoord.train.
+either way one update right after each env step (docs/experiment.md §7). Everything else is muscoord.train.
 
 Exit codes (every failure is one line on stderr, `error: ...`):
     0    finished, or skipped (the folder already holds the finished run)

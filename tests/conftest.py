@@ -12,7 +12,7 @@ import torch
 if os.environ.get("PYTEST_XDIST_WORKER_COUNT"):
     torch.set_num_threads(max(1, (os.cpu_count() or 1) // int(os.environ["PYTEST_XDIST_WORKER_COUNT"])))
 
-# SPEC §4 ranges, rad, restated here so the tests do not read them from the code under test.
+# experiment §4 ranges, rad, restated here so the tests do not read them from the code under test.
 SPEC_THETA_EQ = {
     "hip": (-math.pi / 3, 2 * math.pi / 3),
     "knee": (-17 * math.pi / 18, 0.0),
@@ -33,7 +33,7 @@ BIPED_CONDITIONS = ["nominal", "substituted"]
 
 
 def spec_decode(task: str, kind: str, action: np.ndarray, fixed_k: float = 300.0):
-    """SPEC §4 maps: normalized action [d_a] -> (θ_eq [n_j] rad, k_mono [n_j], k_bi [n_bi])."""
+    """experiment §4 maps: normalized action [d_a] -> (θ_eq [n_j] rad, k_mono [n_j], k_bi [n_bi])."""
     joints = SPEC_JOINTS[task]
     nj = len(joints)
     lo = np.array([SPEC_THETA_EQ[j][0] for j in joints])
@@ -50,7 +50,7 @@ def spec_decode(task: str, kind: str, action: np.ndarray, fixed_k: float = 300.0
 
 
 def spec_stiffness_matrix(task: str, k_mono, k_bi) -> np.ndarray:
-    """K of SPEC §3, written out: diag(k) plus the biarticular blocks."""
+    """K of experiment §3, written out: diag(k) plus the biarticular blocks."""
     K = np.diag(np.asarray(k_mono, dtype=np.float64))
     if task == "monoped":
         k12, k23 = k_bi

@@ -1,4 +1,4 @@
-"""SPEC §2: the bodies' models and the terrain."""
+"""experiment §2: the bodies' models and the terrain."""
 
 import mujoco
 import numpy as np

@@ -1,4 +1,4 @@
-"""The controllers' command against SPEC §4, on both of their paths: numpy (CPU float32
+"""The controllers' command against experiment §4, on both of their paths: numpy (CPU float32
 actions, the env's hot path) and torch (any other action: float64, requiring grad)."""
 
 import numpy as np

@@ -15,7 +15,7 @@ CELLS = [("monoped", c, o) for c in ("mc", "mo", "fi300") for o in MONOPED_CONDI
 
 
 def spec_obs_dim(task, obs, d_a):
-    """SPEC §5 table."""
+    """experiment §5 table."""
     if task == "biped":
         return {"nominal": 13, "substituted": 8}[obs]
     return {"nominal": 11, "delayed": 11 + d_a, "partial": 7, "delayed_partial": 7 + d_a,

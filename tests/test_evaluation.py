@@ -26,7 +26,7 @@ def cfg_of(*overrides):
 
 
 def test_upper_bound_is_one_plus_the_target_velocity_per_step():
-    # SPEC §6: the best step is r_hlty + r_for = 1 + ẋ_d; 20 s episodes of ν_c steps per second
+    # experiment §6: the best step is r_hlty + r_for = 1 + ẋ_d; 20 s episodes of ν_c steps per second
     assert upper_bound(10, 20.0, 1.0) == pytest.approx(400.0)    # 40 ν_c at the default 1 m/s
     assert upper_bound(10, 20.0, 2.0) == pytest.approx(600.0)
     assert upper_bound(3, 10.0, 0.5) == pytest.approx(45.0)

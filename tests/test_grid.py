@@ -1,4 +1,4 @@
-"""Issue 4: the experiment grids expand to exactly the SPEC §8 runs; issue 12 item 6: each
+"""Issue 4: the experiment grids expand to exactly the experiment §8 runs; issue 12 item 6: each
 job packs the seeds of its cell, and every member runs in the folder its solo run used."""
 
 import itertools

@@ -1,4 +1,4 @@
-"""SPEC §3: the pair layout reproduces K_BAM and the damping law."""
+"""experiment §3: the pair layout reproduces K_BAM and the damping law."""
 
 import numpy as np
 

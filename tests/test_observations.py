@@ -1,4 +1,4 @@
-"""Acceptance 3 (observations): each condition shows exactly what SPEC §5 says."""
+"""Acceptance 3 (observations): each condition shows exactly what experiment §5 says."""
 
 import torch
 from torchrl.envs.utils import step_mdp

@@ -1,4 +1,4 @@
-"""Acceptance 3 (rewards): every term recomputed from the substep trace per SPEC §6."""
+"""Acceptance 3 (rewards): every term recomputed from the substep trace per experiment §6."""
 
 import math
 
@@ -49,7 +49,7 @@ def test_monoped_reward_terms():
     assert any(0 < f < 1 for f in knee_fractions), "the knee term was never exercised"
 
 
-SPEC_CROSS_MARGIN = 0.05  # δ of SPEC §6, m
+SPEC_CROSS_MARGIN = 0.05  # δ of experiment §6, m
 
 
 def tip_separation(model, qpos):
@@ -61,7 +61,7 @@ def tip_separation(model, qpos):
 
 
 def spec_order(d, last):
-    """SPEC §6's hysteresis: left ahead (+1) once d > δ, right ahead (-1) once d < -δ, else the last order."""
+    """experiment §6's hysteresis: left ahead (+1) once d > δ, right ahead (-1) once d < -δ, else the last order."""
     return np.where(d > SPEC_CROSS_MARGIN, 1.0, np.where(d < -SPEC_CROSS_MARGIN, -1.0, last))
 
 

@@ -124,4 +124,4 @@ def test_invalid_cross_margin_is_named(value, words):
         build_env(cfg)
     for word in words:
         assert word in str(err.value), str(err.value)
-    assert env_config("biped").task.cross_margin == 0.05   # the SPEC §6 default, m
+    assert env_config("biped").task.cross_margin == 0.05   # the experiment §6 default, m

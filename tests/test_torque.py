@@ -1,4 +1,4 @@
-"""Acceptance 2: the torque MuJoCo applied equals -K(θ-θ_eq) - Dθ̇ of SPEC §3, per substep."""
+"""Acceptance 2: the torque MuJoCo applied equals -K(θ-θ_eq) - Dθ̇ of experiment §3, per substep."""
 
 import numpy as np
 import pytest

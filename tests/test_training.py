@@ -306,7 +306,7 @@ def test_progress_bar_into_a_log_redraws_rarely(tmp_path, capsys):
 
 
 def test_a_solo_run_updates_right_after_each_env_step_by_default(tmp_path, monkeypatch):
-    """SPEC §7: a solo run (a pack of one) takes one gradient step right after each env step
+    """experiment §7: a solo run (a pack of one) takes one gradient step right after each env step
     once past the warm-up; frames_per_batch=50 (the deviation) takes 50 steps, then 50 updates."""
     from muscoord.learners import packed as pack
     from muscoord.packed_sac import PackedSAC

@@ -231,7 +231,7 @@ def format_env_table(rows) -> str:
     return "\n".join(lines)
 
 
-# The goals of the env's speed (issue 2): one env at 3 Hz keeps at least this share of
+# The goals of the env's speed: one env at 3 Hz keeps at least this share of
 # the bare loop's substeps/s, and 8 envs on 2 threads run at least this many times one env.
 RATIO_GOAL = (3, 1, 0.9)  # (Hz, num_envs, env / bare)
 SPEEDUP_GOAL = (8, 1.6)  # (num_envs, vs 1 env)

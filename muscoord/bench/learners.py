@@ -8,7 +8,7 @@ action 8), SAC 256 x 256 ReLU, batch 256, as conf/algo/sac.yaml.
     Adam) and with `algo.fast_loss=true` (the same losses on plain tensors), and
     stable-baselines3's `SAC.train` on the same sizes (each of its steps samples its own
     replay buffer too). Both replay buffers hold the same number of random transitions.
-(b) `packed_update_benchmark`: the packed learner (muscoord/packed_sac.py, issue 12), K SAC
+(b) `packed_update_benchmark`: the packed learner (muscoord/packed_sac.py), K SAC
     learners in one process, their layers stacked as batched matmuls, in fp32 or bf16
     autocast. Per round, at each thread count, SB3's `SAC.train` and a `PackedSAC` of K in
     {1, 5} x {fp32, bf16}, each sampling its batches from its own replay (PackedReplay, 10k

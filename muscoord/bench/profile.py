@@ -1,4 +1,4 @@
-"""Where a packed training step's time goes (`python -m runners.bench profile`, issue 20).
+"""Where a packed training step's time goes (`python -m runners.bench profile`).
 
 Two parts, both of the code training runs (monoped MC at 5 Hz nominal, the bench's sizes):
 

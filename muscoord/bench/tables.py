@@ -2,7 +2,7 @@
 
 Every packed figure stands beside its FLOP-derived limit (muscoord.bench.machine): the
 learner-updates/s the matmul peak allows, and the core-ms per learner-frame the loop would
-take if its update ran at that peak, its env step as measured. The goals (issue 28) are
+take if its update ran at that peak, its env step as measured. The goals (docs/benchmarks.md, The goal lines) are
 ratios to that limit, the machine's own, so they carry from one CPU to the next: five packed
 learners' core-ms per learner-frame at most FRAME_GOALS x its limit, fp32 everywhere and bf16
 where the CPU's bf16 is native. The ratio to SB3 (whose own share of the peak depends on the
@@ -17,7 +17,7 @@ from muscoord.bench.learners import PACKED_PRECISIONS, SB3_INSTALL, TRAIN_FREQ
 from muscoord.hardware import FAST_BF16
 
 GOAL_K = 5  # the goals are about a pack of this many learners
-FRAME_GOALS = {"fp32": 1.3, "bf16": 1.5}  # core-ms per learner-frame / its limit: at most (issue 28)
+FRAME_GOALS = {"fp32": 1.3, "bf16": 1.5}  # core-ms per learner-frame / its limit: at most
 
 
 def _threads(t: int) -> str:

@@ -1,4 +1,4 @@
-"""SAC from TorchRL pieces (SPEC §7): the bench's reference learner; no training run uses it.
+"""SAC from TorchRL pieces (docs/experiment.md §7): the bench's reference learner; no training run uses it.
 
 Runs train with the packed learner (muscoord/packed_sac.py). This is the learner of the
 old TorchRL Collector loop, kept so `python -m runners.bench train` can time TorchRL's own
