@@ -169,7 +169,7 @@ def test_the_committed_page_matches_the_committed_files(tmp_path):
         pytest.skip("nothing published yet")
     page = tmp_path / "fidelity.md"
     shutil.copyfile(runner.PAGE, page)
-    runner.main(["page", "--page", str(page), "--figure", str(tmp_path / "f.png")])
+    runner.main(["page", "--page", str(page), "--figure", str(tmp_path / "img" / "fidelity.png")])
     assert page.read_text() == runner.PAGE.read_text()
 
 
