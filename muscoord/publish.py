@@ -6,22 +6,31 @@ Copies what a results page is built from and nothing a run needs to go on: per r
 config.yaml, its full evaluations (results_at/<frames>.json and <frames>.episodes.csv, a few KB
 each) and its policy exported by `muscoord.policies.export_policy` (the actor alone, ~0.3 MB);
 never checkpoint.pt (at 1M frames it holds a ~130 MB replay buffer) or metrics.csv.
+
+The exported policy is one the run was evaluated at: its latest checkpoint's when that lies at a
+budget of results_at/ (a checkpoint is written just before each budget's evaluation), else the
+policy published before is kept (a first publish exports whatever checkpoint there is). So
+policy.pt does not churn between budgets, and scoring it (runners.evaluate) re-measures a
+budget of the page.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
+import tempfile
 from pathlib import Path
 
 from muscoord.config import ConfigError
-from muscoord.policies import export_policy
+from muscoord.policies import POLICY, export_policy
 from muscoord.rundir import CONFIG, RESULTS_AT
 
 
 def publish(runs: str | Path, dest: str | Path) -> list[Path]:
     """Copy every run below `runs` (a folder with config.yaml and results_at/) into `dest` at the
     same relative path: config.yaml, results_at/*.json and *.episodes.csv, and its exported
-    policy (policy.pt, of its latest checkpoint). The run folders written."""
+    policy (policy.pt: of its latest checkpoint where that is at an evaluated budget, else the one
+    published before is kept). The run folders written."""
     runs, dest = Path(runs), Path(dest)
     if not runs.is_dir():
         raise ConfigError(f"{runs} is not a folder of runs")
@@ -36,7 +45,12 @@ def publish(runs: str | Path, dest: str | Path) -> list[Path]:
         for f in sorted((folder / RESULTS_AT).iterdir()):
             if f.suffix in (".json", ".csv") and not f.name.startswith("."):
                 shutil.copyfile(f, target / RESULTS_AT / f.name)
-        export_policy(folder, target)
+        budgets = {int(f.stem) for f in (target / RESULTS_AT).glob("*.json") if f.stem.isdigit()}
+        with tempfile.TemporaryDirectory(dir=target) as fresh:
+            frames = export_policy(folder, fresh)
+            if frames in budgets or not (target / POLICY).exists():
+                os.replace(Path(fresh) / POLICY, target / POLICY)
+            os.replace(Path(fresh) / CONFIG, target / CONFIG)
         done.append(target)
     if not done:
         raise ConfigError(f"no run with {RESULTS_AT}/ below {runs}")

@@ -6,16 +6,19 @@
 
 `train RUNS [--dry-run]` runs experiment=fidelity into RUNS as two chains of
 `runners.train` at the lowest priority (nice 19), one torch thread each: MC to 1M frames;
-MO and FI300 to 300k, then both on to 1M (an extension). It trains or resumes every pack
+MO and FI300 to 300k, then the two ablations of MC (muscoord.report.fidelity.ABLATIONS, 200k
+frames each, into RUNS_ablations/<name>: a sibling, so that no report of RUNS mixes them with
+MC's own runs), then MO and FI300 on to 1M (an extension). It trains or resumes every pack
 where it stopped, so the same command goes on after any stop; each chain's output is
 appended to RUNS.<chain>.log. SIGTERM or SIGINT is passed to the trainings (they checkpoint).
 
 `publish RUNS [--to DIR]` copies, per run below RUNS, its config.yaml, its full evaluations
 (results_at/<frames>.json and .episodes.csv) and its exported policy (policy.pt: the actor
-alone, of its latest checkpoint) into DIR (default docs/data/fidelity), at the run's relative
-path; never a checkpoint. `page [--from DIR] [--page FILE] [--figure PNG]` rebuilds the
-generated block of docs/fidelity.md (the paper's row beside ours at every whole budget, every
-seed, the settled flags, the computed conclusion) and its figure from DIR alone, so a fresh
+alone, of its latest checkpoint where that is a budget it was evaluated at) into DIR (default
+docs/data/fidelity), at the run's relative path, and RUNS_ablations into DIR/ablations; never a
+checkpoint. `page [--from DIR] [--page FILE] [--figure PNG]` rebuilds the generated block of
+docs/fidelity.md (the paper's row beside ours at every whole budget, every seed, the settled
+flags, the ablations, the computed conclusion) and its figure from DIR alone, so a fresh
 clone rebuilds the page without the run folders. An exported policy scores as a run does:
 `python -m runners.evaluate run=docs/data/fidelity/monoped/substituted/5hz/mc/seed0 out=/tmp/e.json`.
 """
@@ -41,12 +44,25 @@ PAGE = ROOT / "docs" / "fidelity.md"
 FIGURE = ROOT / "docs" / "img" / "fidelity.png"
 
 
+def ablation_runs(runs: Path) -> Path:
+    """The folder of the ablations' sweeps: RUNS_ablations, beside RUNS (not inside: a report of RUNS
+    would count an ablated MC run as one of MC's own)."""
+    return runs.parent / f"{runs.name}_ablations"
+
+
 def chains(runs: Path) -> dict[str, list[list[str]]]:
-    """{chain name: its runners.train commands, run one after another}: the fidelity run's plan."""
+    """{chain name: its runners.train commands, run one after another}: the fidelity run's plan.
+    The second chain's two ablations (about 11 core-hours) come after MO and FI300 reach 300k,
+    which balances the chains: each holds about 0.9M frames of the issue's required work."""
     train = [sys.executable, "-m", "runners.train", "-m", "experiment=fidelity"]
-    common = ["logger=none", "progress=false", "algo.num_threads=1", f"hydra.sweep.dir={runs}"]
+    common = ["logger=none", "progress=false", "algo.num_threads=1"]
+    ablations = [train + ["controller=mc", f"total_frames={fidelity.ABLATION_FRAMES}", *overrides] + common
+                 + [f"hydra.sweep.dir={ablation_runs(runs) / name}"]
+                 for name, (overrides, _) in fidelity.ABLATIONS.items()]
+    common = common + [f"hydra.sweep.dir={runs}"]
     return {"mc": [train + ["controller=mc"] + common],
             "mo_fi300": [train + ["controller=mo,fi300", "total_frames=300000"] + common,
+                         *ablations,
                          train + ["controller=mo,fi300"] + common]}
 
 
@@ -113,12 +129,17 @@ def main(argv=None) -> None:
                 return
             sys.exit(run_chains(runs))
         if args.command == "publish":
-            done = publish(args.runs, args.to)
+            runs = Path(args.runs).expanduser()
+            done = publish(runs, args.to)
+            ablated = ablation_runs(runs.resolve())
+            if ablated.is_dir() and any(ablated.rglob("config.yaml")):
+                done += publish(ablated, Path(args.to) / fidelity.ABLATIONS_DIR)
             print(f"{args.to}: {len(done)} runs published (config.yaml, results_at/, policy.pt)")
         else:
             margins = Margins(args.margin_success, args.margin_return)
             table = fidelity.read(args.source)
-            fidelity.write_page(table, Path(args.page), Path(args.figure), margins)
+            fidelity.write_page(table, Path(args.page), Path(args.figure), margins,
+                                ablated=fidelity.read_ablations(args.source))
             budgets = ", ".join(f"{fidelity.grid.label(t)} {len(s.budgets)} budgets" for t, s in table.items())
             print(f"{args.page}, {args.figure}: {budgets}")
     except (ConfigError, ValueError, OSError) as err:

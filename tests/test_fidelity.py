@@ -74,6 +74,26 @@ def test_evaluate_scores_an_exported_policy_as_its_run(tiny_run, tmp_path, capsy
         assert here[key] == there[key], key
 
 
+def test_publish_keeps_the_policy_of_a_budget_between_budgets(tiny_run, tmp_path):
+    """policy.pt is re-exported only where the run's latest checkpoint is at an evaluated budget."""
+    root, run = tiny_run
+    runs = tmp_path / "runs"
+    shutil.copytree(root, runs)
+    member = tmp_path / "p" / "monoped" / "substituted" / "5hz" / "mc" / "seed0"
+    publish(runs, tmp_path / "p")
+    assert torch.load(member / POLICY, weights_only=True)["frames"] == 200
+    (member / POLICY).write_bytes(b"published before")
+    publish(runs, tmp_path / "p")                     # checkpoint at 200, a budget: exported again
+    assert torch.load(member / POLICY, weights_only=True)["frames"] == 200
+    (member / POLICY).write_bytes(b"published before")
+    copied = runs / "monoped" / "substituted" / "5hz" / "mc" / "seed0" / "results_at"
+    for f in copied.glob("200.*"):                    # the checkpoint now lies past the last budget (100)
+        f.unlink()
+    publish(runs, tmp_path / "p")
+    assert (member / POLICY).read_bytes() == b"published before"
+    assert sorted(p.name for p in (member / "results_at").iterdir()) == ["100.episodes.csv", "100.json"]
+
+
 def test_an_unreadable_exported_policy_is_one_line(tiny_run, tmp_path):
     root, _ = tiny_run
     publish(root, tmp_path / "p")
@@ -151,6 +171,39 @@ def test_conclusion_reads_reproduced_or_not_at_the_targets(published):
     lines = fidelity.conclusion(fidelity.read(published))
     assert lines[-1] == "**The row is not reproduced** within ±15 points at the target budgets: MC outside."
     assert lines[0].startswith("- MC: 40.0 % at 1M against the paper's 95.8 % (-55.8 points, outside ±15)")
+
+
+def test_ablations_are_read_apart_and_paired_by_seed_against_mc(published, tmp_path):
+    """An ablation's runs never count as MC's; each is MC at 200k minus MC with the change, per seed."""
+    ablated = published / fidelity.ABLATIONS_DIR / "hopper_mass"
+    for seed in (0, 1, 2, 3):                          # 4 seeds ran: they pair with MC's seeds 0-3
+        _published(ablated, "mc", seed, {100_000: (0.5, 0.5), 200_000: (0.60 + 0.01 * (seed - 2) + 0.05 * seed, 0.70)})
+    table = fidelity.read(published)
+    assert table["mc"].seeds(200_000) == 5 and table["mc"].budgets == [100_000, 200_000, 300_000]
+    found = fidelity.read_ablations(published)
+    assert list(found) == ["hopper_mass"] and found["hopper_mass"].budgets == [100_000, 200_000]
+    d = fidelity.paired_difference(table["mc"], found["hopper_mass"], 200_000, "success")
+    assert d.n == 4 and d.value == pytest.approx(100 * 0.05 * 1.5) and d.low < d.value < d.high   # +0, +5, +10, +15
+    page = tmp_path / "fidelity.md"
+    page.write_text(f"{fidelity.BEGIN}\n{fidelity.END}\n")
+    runner.main(["page", "--from", str(published), "--page", str(page), "--figure", str(tmp_path / "f.png")])
+    text = page.read_text()
+    assert "| hopper_mass | `task.density=1000` | 4 | 59.5 [" in text and "| +7.5 [" in text
+    assert "| 0.600 [0.600, 0.600] | 0.700 [0.700, 0.700] | +0.100 [0.100, 0.100] |" in text
+    assert "| hopper_ctrl_cost | `task.reward.ctrl_weight=9.877e-08` | 0 | not run to 200k yet |" in text
+
+
+def test_train_plans_the_ablations_after_300k_and_outside_the_sweep(tmp_path, capsys):
+    runs = tmp_path / "fidelity"
+    runner.main(["train", str(runs), "--dry-run"])
+    lines = capsys.readouterr().out.splitlines()
+    second = [line for line in lines if line.startswith("mo_fi300: ")]
+    assert "controller=mo,fi300 total_frames=300000" in second[0] and "total_frames" not in second[-1]
+    middle = second[1:-1]
+    assert len(middle) == len(fidelity.ABLATIONS) == 2
+    for line, (name, (overrides, _)) in zip(middle, fidelity.ABLATIONS.items()):
+        assert "controller=mc total_frames=200000 " + " ".join(overrides) in line
+        assert line.endswith(f"hydra.sweep.dir={tmp_path / 'fidelity_ablations' / name}")
 
 
 def test_page_refuses_a_page_without_its_block(published, tmp_path, capsys):
