@@ -31,6 +31,24 @@ SPEC_ACTION_DIM = {
 MONOPED_CONDITIONS = ["nominal", "delayed", "partial", "delayed_partial", "substituted"]
 BIPED_CONDITIONS = ["nominal", "substituted"]
 
+# A real training run in seconds: tiny nets, a short warm-up, 200 frames, one final episode.
+TINY_RUN = ["logger=none", "progress=false", "total_frames=200", "algo.warmup_frames=100", "algo.hidden=[32,32]",
+            "algo.batch_size=32", "eval.interval=200", "eval.episodes=1", "eval.final_episodes=1",
+            "eval.final_stochastic=false"]
+
+
+def train_tiny_run(run_dir, overrides=()):
+    """Train the default config with TINY_RUN and `overrides` (later ones win) into `run_dir`."""
+    from hydra import compose, initialize_config_dir
+
+    from muscoord import train
+    from muscoord.config import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=TINY_RUN + list(overrides))
+    train.run_one(cfg, run_dir)
+    return run_dir
+
 
 def spec_decode(task: str, kind: str, action: np.ndarray, fixed_k: float = 300.0):
     """experiment §4 maps: normalized action [d_a] -> (θ_eq [n_j] rad, k_mono [n_j], k_bi [n_bi])."""

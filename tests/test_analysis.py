@@ -6,24 +6,15 @@ import sys
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 
-from muscoord import train
-from muscoord.config import CONF_DIR
+from tests.conftest import train_tiny_run
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
 def trained_run(tmp_path_factory):
-    run = tmp_path_factory.mktemp("analysis") / "run"
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose("config", overrides=[
-            "logger=none", "progress=false", "freq=20", "total_frames=200", "algo.warmup_frames=100",
-            "algo.hidden=[32,32]", "algo.batch_size=32", "eval.interval=200", "eval.episodes=1",
-            "eval.final_episodes=1", "eval.final_stochastic=false", "obs=substituted"])
-    train.run_one(cfg, run)
-    return run
+    return train_tiny_run(tmp_path_factory.mktemp("analysis") / "run", ["freq=20", "obs=substituted"])
 
 
 def analyze(run, out, gl=None):

@@ -13,13 +13,13 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from muscoord import train
 from muscoord.config import CONF_DIR, ConfigError
 from muscoord.policies import POLICY, load_policy
 from muscoord.publish import publish
 from muscoord.report import fidelity
 from runners import evaluate
 from runners import fidelity as runner
+from tests.conftest import train_tiny_run
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -29,12 +29,7 @@ def tiny_run(tmp_path_factory):
     """A real run (tiny nets, 200 frames) in a fidelity-shaped tree: <root>/monoped/substituted/5hz/mc/seed0."""
     root = tmp_path_factory.mktemp("fidelity_runs")
     run = root / "monoped" / "substituted" / "5hz" / "mc" / "seed0"
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose("config", overrides=[
-            "logger=none", "progress=false", "obs=substituted", "total_frames=200", "algo.warmup_frames=100",
-            "algo.hidden=[32,32]", "algo.batch_size=32", "eval.interval=200", "eval.episodes=1",
-            "eval.final_episodes=2", "eval.final_stochastic=false", "eval.at_frames=[100,200]"])
-    train.run_one(cfg, run)
+    train_tiny_run(run, ["obs=substituted", "eval.final_episodes=2", "eval.at_frames=[100,200]"])
     return root, run
 
 
