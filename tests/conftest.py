@@ -1,4 +1,5 @@
-"""Shared helpers for the tests: SPEC numbers restated independently of the library."""
+"""Shared helpers for the tests: the experiment's numbers (docs/experiment.md) restated apart from
+the library, and a tiny training run."""
 
 import math
 import os

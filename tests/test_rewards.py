@@ -73,7 +73,7 @@ def biped_steps(env, actions, steps):
     """Step `env` for `steps` control steps with actions(step) -> [B, d_a], resetting envs that end.
 
     Yields (next tensordict, d [B] after the step, order before the step [B], order after [B]),
-    the orders computed here from the tip positions with the SPEC rule (reference at reset:
+    the orders computed here from the tip positions with the rule of experiment §6 (reference at reset:
     the order of the reset state; 0, no order yet, with the legs within δ).
     """
     base = env.base_env
