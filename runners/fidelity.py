@@ -1,6 +1,7 @@
 """The headline row beside the paper: train the fidelity run, publish it, rebuild its docs page.
 
     python -m runners.fidelity train $HOME/muscoord-runs/fidelity     # start or resume, 2 cores, nice 19
+    python -m runners.fidelity status $HOME/muscoord-runs/fidelity    # how far each step of each chain got
     python -m runners.fidelity publish $HOME/muscoord-runs/fidelity   # -> docs/data/fidelity/
     python -m runners.fidelity page                                   # docs/fidelity.md + docs/img/fidelity.png
 
@@ -11,6 +12,9 @@ frames each, into RUNS_ablations/<name>: a sibling, so that no report of RUNS mi
 MC's own runs), then MO and FI300 on to 1M (an extension). It trains or resumes every pack
 where it stopped, so the same command goes on after any stop; each chain's output is
 appended to RUNS.<chain>.log. SIGTERM or SIGINT is passed to the trainings (they checkpoint).
+
+`status RUNS` prints, per chain and step, its runs' counts (done, partial, pending) and the
+frames its partial runs reached, from the folders alone (runners.grid's look, nothing run).
 
 `publish RUNS [--to DIR]` copies, per run below RUNS, its config.yaml, its full evaluations
 (results_at/<frames>.json and .episodes.csv) and its exported policy (policy.pt: the actor
@@ -34,6 +38,7 @@ import threading
 from pathlib import Path
 
 from muscoord.config import ConfigError
+from muscoord.grid import grid_jobs, grid_runs
 from muscoord.publish import publish
 from muscoord.report import fidelity
 from muscoord.report.budgets_at import Margins
@@ -64,6 +69,29 @@ def chains(runs: Path) -> dict[str, list[list[str]]]:
             "mo_fi300": [train + ["controller=mo,fi300", "total_frames=300000"] + common,
                          *ablations,
                          train + ["controller=mo,fi300"] + common]}
+
+
+def step_status(command: list[str]) -> str:
+    """'<the step's overrides>: N runs: d done, p partial (at f1-f2 frames), q pending' of one chain
+    command (`chains`), read from its run folders as runners.grid reads them."""
+    from runners.grid import status
+
+    at = command.index("runners.train") + 1
+    args = [a for a in command[at:] if a != "-m"]
+    name = args[0].removeprefix("experiment=")
+    overrides = args[1:]
+    jobs = grid_jobs(name, overrides)
+    runs = grid_runs(name, jobs, [o for o in overrides if o.startswith("hydra.")])
+    states = [status(r.folder) for r in runs]
+    frames = sorted(int(s.split()[1]) for s in states if s.startswith("partial"))
+    count = {k: sum(s.split()[0] == k for s in states) for k in ("done", "partial", "pending")}
+    shown = [o for o in overrides if o.split("=")[0] not in ("logger", "progress", "algo.num_threads")]
+    at_frames = ""
+    if frames:
+        span = f"{frames[0]:,}" if frames[0] == frames[-1] else f"{frames[0]:,}–{frames[-1]:,}"
+        at_frames = f" (at {span} frames)"
+    return (f"{' '.join(shown)}: {len(runs)} runs: {count['done']} done, {count['partial']} partial{at_frames}, "
+            f"{count['pending']} pending")
 
 
 def run_chains(runs: Path) -> int:
@@ -108,6 +136,8 @@ def main(argv=None) -> None:
     trn = sub.add_parser("train", help="start or resume the fidelity run: two chains of runners.train at nice 19")
     trn.add_argument("runs", help="the sweep folder, outside the work tree (e.g. $HOME/muscoord-runs/fidelity)")
     trn.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    sta = sub.add_parser("status", help="how far each step of each chain got (from the run folders)")
+    sta.add_argument("runs", help="the sweep folder the run trains into")
     pub = sub.add_parser("publish", help="copy the run's evaluations and exported policies into the repository")
     pub.add_argument("runs", help="the fidelity sweep folder (hydra.sweep.dir of experiment=fidelity)")
     pub.add_argument("--to", default=str(PUBLISHED), help="published folder (default docs/data/fidelity)")
@@ -128,6 +158,11 @@ def main(argv=None) -> None:
                         print(f"{name}: " + " ".join(command[1:]))
                 return
             sys.exit(run_chains(runs))
+        if args.command == "status":
+            for name, commands in chains(Path(args.runs).expanduser().resolve()).items():
+                for i, command in enumerate(commands, 1):
+                    print(f"{name} {i}/{len(commands)}: {step_status(command)}")
+            return
         if args.command == "publish":
             runs = Path(args.runs).expanduser()
             done = publish(runs, args.to)

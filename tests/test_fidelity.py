@@ -201,6 +201,19 @@ def test_train_plans_the_ablations_after_300k_and_outside_the_sweep(tmp_path, ca
         assert line.endswith(f"hydra.sweep.dir={tmp_path / 'fidelity_ablations' / name}")
 
 
+def test_status_counts_each_step_of_each_chain_from_its_folders(tmp_path, capsys):
+    runs = tmp_path / "fidelity"
+    seed0 = runs / "monoped" / "substituted" / "5hz" / "mc" / "seed0"
+    seed0.mkdir(parents=True)
+    (seed0 / "metrics.csv").write_text("frames,episodes\n500,1\n1234,2\n")
+    runner.main(["status", str(runs)])
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 5 and [line.split(":")[0] for line in lines] == ["mc 1/1"] + [f"mo_fi300 {i}/4" for i in range(1, 5)]
+    assert lines[0] == f"mc 1/1: controller=mc hydra.sweep.dir={runs}: 5 runs: 0 done, 1 partial (at 1,234 frames), 4 pending"
+    assert lines[2].endswith(f"hopper_mass: 5 runs: 0 done, 0 partial, 5 pending") and "task.density=1000" in lines[2]
+    assert lines[4].endswith(": 10 runs: 0 done, 0 partial, 10 pending")
+
+
 def test_page_refuses_a_page_without_its_block(published, tmp_path, capsys):
     page = tmp_path / "p.md"
     page.write_text("# no block\n")
