@@ -21,7 +21,8 @@ from omegaconf import OmegaConf
 
 from muscoord.config import ConfigError
 from muscoord.report import grid
-from muscoord.report.budgets_at import SHOWN, Change, Margins, Series, _mean_ci, _values, change, settled, show
+from muscoord.report.budgets_at import (SHOWN, Change, Margins, Series, _mean_ci, _values, change, per_seed,
+                                        settled, show)
 from muscoord.report.budgets_at_figure import frames_label
 from muscoord.report.curves import COLOURS
 from muscoord.rundir import CONFIG, RESULTS_AT
@@ -90,9 +91,8 @@ def read_ablations(dest: str | Path) -> dict[str, Series]:
 def paired_difference(baseline: Series, ablated: Series, frames: int, metric: str):
     """Mean over seeds of (ablated - baseline) at `frames`, paired by seed number, with its 95 %
     bootstrap CI (budgets_at.Change); None where no seed has both."""
-    base = {baseline.seed_of[run]: v for run, v in baseline.column(frames, metric).items()}
-    diffs = [v - base[ablated.seed_of[run]] for run, v in ablated.column(frames, metric).items()
-             if ablated.seed_of[run] in base]
+    base, other = per_seed(baseline, frames, metric), per_seed(ablated, frames, metric)
+    diffs = [other[seed] - base[seed] for seed in sorted(other) if seed in base]
     return None if not diffs else Change(*_mean_ci(diffs), len(diffs))
 
 
