@@ -42,6 +42,7 @@ from muscoord.grid import grid_jobs, grid_runs
 from muscoord.publish import publish
 from muscoord.report import fidelity
 from muscoord.report.budgets_at import Margins
+from muscoord.rundir import CONFIG
 
 ROOT = Path(__file__).resolve().parent.parent
 PUBLISHED = ROOT / "docs" / "data" / "fidelity"
@@ -57,7 +58,7 @@ def ablation_runs(runs: Path) -> Path:
 
 def chains(runs: Path) -> dict[str, list[list[str]]]:
     """{chain name: its runners.train commands, run one after another}: the fidelity run's plan.
-    The second chain's two ablations (about 11 core-hours) come after MO and FI300 reach 300k,
+    The second chain's two ablations (about 7.5 core-hours) come after MO and FI300 reach 300k,
     which balances the chains: each holds about 0.9M frames of the issue's required work."""
     train = [sys.executable, "-m", "runners.train", "-m", "experiment=fidelity"]
     common = ["logger=none", "progress=false", "algo.num_threads=1"]
@@ -74,7 +75,7 @@ def chains(runs: Path) -> dict[str, list[list[str]]]:
 def step_status(command: list[str]) -> str:
     """'<the step's overrides>: N runs: d done, p partial (at f1-f2 frames), q pending' of one chain
     command (`chains`), read from its run folders as runners.grid reads them."""
-    from runners.grid import status
+    from runners.grid import status, tally
 
     at = command.index("runners.train") + 1
     args = [a for a in command[at:] if a != "-m"]
@@ -84,7 +85,7 @@ def step_status(command: list[str]) -> str:
     runs = grid_runs(name, jobs, [o for o in overrides if o.startswith("hydra.")])
     states = [status(r.folder) for r in runs]
     frames = sorted(int(s.split()[1]) for s in states if s.startswith("partial"))
-    count = {k: sum(s.split()[0] == k for s in states) for k in ("done", "partial", "pending")}
+    count = tally(states)
     shown = [o for o in overrides if o.split("=")[0] not in ("logger", "progress", "algo.num_threads")]
     at_frames = ""
     if frames:
@@ -167,7 +168,7 @@ def main(argv=None) -> None:
             runs = Path(args.runs).expanduser()
             done = publish(runs, args.to)
             ablated = ablation_runs(runs.resolve())
-            if ablated.is_dir() and any(ablated.rglob("config.yaml")):
+            if ablated.is_dir() and any(ablated.rglob(CONFIG)):
                 done += publish(ablated, Path(args.to) / fidelity.ABLATIONS_DIR)
             print(f"{args.to}: {len(done)} runs published (config.yaml, results_at/, policy.pt)")
         else:

@@ -36,6 +36,14 @@ def status(folder: Path) -> str:
     return "pending"
 
 
+def tally(states: list[str]) -> dict[str, int]:
+    """{"done", "partial", "pending": how many of `status`'s answers are each}."""
+    counts = {"done": 0, "partial": 0, "pending": 0}
+    for state in states:
+        counts[state.split()[0]] += 1
+    return counts
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m runners.grid", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -60,10 +68,9 @@ def main(argv=None) -> None:
                     "hydra/launcher=joblib hydra.launcher.n_jobs=4, as for the launch")
         print(f"error: {hydra_line(err)}{hint}", file=sys.stderr)
         sys.exit(2)
-    counts = {"done": 0, "partial": 0, "pending": 0}
-    for run in runs:
-        state = status(run.folder)
-        counts[state.split()[0]] += 1
+    states = [status(run.folder) for run in runs]
+    counts = tally(states)
+    for run, state in zip(runs, states):
         if not args.summary:
             pack = f"pack {run.pack.name}" if run.pack is not None else "solo"
             print(f"{state:<14} {run.folder}  {pack:<20} {' '.join(run.job)}")

@@ -23,6 +23,7 @@ from muscoord.config import ConfigError
 from muscoord.report import grid
 from muscoord.report.budgets_at import (SHOWN, Change, Margins, Series, _mean_ci, _values, change, per_seed,
                                         settled, show)
+from muscoord.report.budget import aggregate
 from muscoord.report.budgets_at_figure import frames_label
 from muscoord.report.curves import COLOURS
 from muscoord.rundir import CONFIG, RESULTS_AT
@@ -83,8 +84,8 @@ def read_ablations(dest: str | Path) -> dict[str, Series]:
     out = {}
     for name in ABLATIONS:
         folder = Path(dest) / ABLATIONS_DIR / name
-        if folder.is_dir() and any(folder.rglob(CONFIG)):
-            out[name] = read(folder).get("mc", Series("monoped", 5, "substituted", "mc"))
+        if folder.is_dir() and any(folder.rglob(CONFIG)) and "mc" in (found := read(folder)):
+            out[name] = found["mc"]
     return out
 
 
@@ -109,14 +110,13 @@ def ablation_lines(baseline: Series | None, ablated: dict[str, Series], frames: 
             why = f"not run to {frames_label(frames)} yet"
         else:
             seeds = set(s.seed_of[r] for r in s.values[frames])
-            base = Series(baseline.task, baseline.freq, baseline.obs, baseline.controller,
-                          {frames: {r: v for r, v in baseline.values[frames].items() if baseline.seed_of[r] in seeds}},
-                          baseline.seed_of)
+            base = {m: aggregate([v for seed, v in per_seed(baseline, frames, m).items() if seed in seeds])
+                    for m in SHOWN}   # MC on the ablation's seeds only
             d = {m: paired_difference(baseline, s, frames, m) for m in SHOWN}
             n = 0 if d["success"] is None else d["success"].n
-            lines.append(f"| {name} | {changed} | {n} | {show(base.stat(frames, 'success'), 1)} | "
+            lines.append(f"| {name} | {changed} | {n} | {show(base['success'], 1)} | "
                          f"{show(s.stat(frames, 'success'), 1)} | {show(d['success'], 1, signed=True)} | "
-                         f"{show(base.stat(frames, 'normalized_return'), 3)} | "
+                         f"{show(base['normalized_return'], 3)} | "
                          f"{show(s.stat(frames, 'normalized_return'), 3)} | {show(d['normalized_return'], 3, signed=True)} |")
             continue
         lines.append(f"| {name} | {changed} | 0 | {why} | | | | | |")
