@@ -35,6 +35,7 @@ class Run:
     seed: int
     folder: Path
     pack: Path | None = None  # .../seeds0-1-2-3-4 (Hydra's record, pack.log); None for a solo job
+    total_frames: int | None = None  # the job's budget (frames); a run complete at fewer is not done
 
 
 def sweep_params(experiment: str, overrides=()) -> dict[str, str]:
@@ -82,10 +83,10 @@ def grid_runs(experiment: str, jobs, hydra_overrides=()) -> list[Run]:
         except ConfigError as err:
             raise ConfigError(f"{job_label(number, job, swept)}: {err}") from None
         if seeds is None:
-            runs.append(Run(tuple(job), int(cfg.seed), folder))
+            runs.append(Run(tuple(job), int(cfg.seed), folder, total_frames=int(cfg.total_frames)))
             continue
         pack, members = pack_folders(folder, seeds)
-        runs += [Run(tuple(job), seed, member, pack) for seed, member in zip(seeds, members)]
+        runs += [Run(tuple(job), seed, member, pack, int(cfg.total_frames)) for seed, member in zip(seeds, members)]
     return runs
 
 

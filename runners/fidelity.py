@@ -83,7 +83,7 @@ def step_status(command: list[str]) -> str:
     overrides = args[1:]
     jobs = grid_jobs(name, overrides)
     runs = grid_runs(name, jobs, [o for o in overrides if o.startswith("hydra.")])
-    states = [status(r.folder) for r in runs]
+    states = [status(r.folder, r.total_frames) for r in runs]
     frames = sorted(int(s.split()[1]) for s in states if s.startswith("partial"))
     count = tally(states)
     shown = [o for o in overrides if o.split("=")[0] not in ("logger", "progress", "algo.num_threads")]

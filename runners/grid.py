@@ -3,8 +3,10 @@
     python -m runners.grid experiment=monoped_grid            # 600 runs (120 packs), one line each
     python -m runners.grid experiment=biped_grid --summary    # counts only
 
-Each line: status (done | partial <frames> | pending), the run folder, the pack it trains
-in (`pack seeds0-1-2-3-4`, `solo` for a job of one seed), the job's overrides. The jobs
+Each line: status (done | partial <frames> | pending; a run complete at a smaller budget
+than the job's total_frames is partial at that budget, which the launch extends), the run
+folder, the pack it trains in (`pack seeds0-1-2-3-4`, `solo` for a job of one seed), the
+job's overrides. The jobs
 are those `python -m runners.train -m experiment=<name>` launches (Hydra's basic sweeper
 expansion of the experiment's hydra.sweeper.params and the overrides given); a packed
 job (seeds=[...]) is one line per member, in the member's own folder. A job the launch
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import sys
 from pathlib import Path
 
@@ -25,8 +28,18 @@ from muscoord.grid import experiments, grid_jobs, grid_runs
 from muscoord.sweep import hydra_line
 
 
-def status(folder: Path) -> str:
-    if (folder / "results.json").exists():
+def status(folder: Path, total_frames: int | None = None) -> str:
+    """'done', 'partial <frames>' or 'pending' of one run folder. A run complete at a smaller
+    budget than the job's `total_frames` (its results.json says so) is partial at that budget:
+    the launch extends it."""
+    results = folder / "results.json"
+    if results.exists():
+        try:
+            done = json.loads(results.read_text()).get("total_frames")
+        except (OSError, ValueError, AttributeError):
+            done = None  # unreadable: the launch names it; the listing reads it as complete
+        if total_frames is not None and done is not None and int(done) < total_frames:
+            return f"partial {int(done)}"
         return "done"
     metrics = folder / "metrics.csv"
     if metrics.exists():
@@ -68,7 +81,7 @@ def main(argv=None) -> None:
                     "hydra/launcher=joblib hydra.launcher.n_jobs=4, as for the launch")
         print(f"error: {hydra_line(err)}{hint}", file=sys.stderr)
         sys.exit(2)
-    states = [status(run.folder) for run in runs]
+    states = [status(run.folder, run.total_frames) for run in runs]
     counts = tally(states)
     for run, state in zip(runs, states):
         if not args.summary:

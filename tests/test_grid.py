@@ -2,6 +2,7 @@
 job packs the seeds of its cell, and every member runs in the folder its solo run used."""
 
 import itertools
+import json
 import os
 import subprocess
 import sys
@@ -139,6 +140,20 @@ def test_grid_listing_cli(tmp_path):
     assert lines[-1] == "smoke_grid: 4 jobs (4 packs), 8 runs: 1 done, 1 partial, 6 pending"
     solo = run_cli(["runners.grid", "experiment=smoke_grid", "seeds=null", "seed=0,1", "--summary"], tmp_path)
     assert solo.stdout.strip() == "smoke_grid: 8 jobs (0 packs), 8 runs: 1 done, 1 partial, 6 pending"
+
+
+def test_a_run_complete_at_a_smaller_budget_lists_as_partial_at_it(tmp_path):
+    """A grid extended to a larger total_frames: a run whose results.json is at the smaller
+    budget is not done (the launch extends it), it is partial at the budget it reached."""
+    cell = tmp_path / "outputs/smoke/monoped/nominal/20hz/mc"
+    for seed, frames in ((0, 400), (1, 200)):  # smoke_grid's total_frames is 400
+        (cell / f"seed{seed}").mkdir(parents=True)
+        (cell / f"seed{seed}/results.json").write_text(json.dumps({"total_frames": frames}))
+    lines = run_cli(["runners.grid", "experiment=smoke_grid"], tmp_path).stdout.splitlines()
+    assert lines[0].split()[:2] == ["done", "outputs/smoke/monoped/nominal/20hz/mc/seed0"]
+    assert lines[1].split()[:3] == ["partial", "200", "outputs/smoke/monoped/nominal/20hz/mc/seed1"]
+    longer = run_cli(["runners.grid", "experiment=smoke_grid", "total_frames=1000", "--summary"], tmp_path)
+    assert longer.stdout.strip() == "smoke_grid: 4 jobs (4 packs), 8 runs: 0 done, 2 partial, 6 pending"
 
 
 def test_grid_listing_cli_errors(tmp_path):
