@@ -13,8 +13,10 @@ MC's own runs), then MO and FI300 on to 1M (an extension). It trains or resumes 
 where it stopped, so the same command goes on after any stop; each chain's output is
 appended to RUNS.<chain>.log. SIGTERM or SIGINT is passed to the trainings (they checkpoint).
 
-`status RUNS` prints, per chain and step, its runs' counts (done, partial, pending) and the
-frames its partial runs reached, from the folders alone (runners.grid's look, nothing run).
+`status RUNS` prints, per chain and step, its runs' counts (done, partial, pending), the
+frames its partial runs reached and, from the slowest one's metrics.csv, its pace over its last
+5,000 frames and the hours to its next full evaluation and to the step's total, from the
+folders alone (runners.grid's look, nothing run).
 
 `publish RUNS [--to DIR]` copies, per run below RUNS, its config.yaml, its full evaluations
 (results_at/<frames>.json and .episodes.csv) and its exported policy (policy.pt: the actor
@@ -37,17 +39,20 @@ import sys
 import threading
 from pathlib import Path
 
+from omegaconf import OmegaConf
+
 from muscoord.config import ConfigError
 from muscoord.grid import grid_jobs, grid_runs
 from muscoord.publish import publish
 from muscoord.report import fidelity
 from muscoord.report.budgets_at import Margins
-from muscoord.rundir import CONFIG
+from muscoord.rundir import CONFIG, METRICS
 
 ROOT = Path(__file__).resolve().parent.parent
 PUBLISHED = ROOT / "docs" / "data" / "fidelity"
 PAGE = ROOT / "docs" / "fidelity.md"
 FIGURE = ROOT / "docs" / "img" / "fidelity.png"
+PACE_WINDOW = 5000  # frames: status reads a step's pace over its runs' last this many
 
 
 def ablation_runs(runs: Path) -> Path:
@@ -73,8 +78,9 @@ def chains(runs: Path) -> dict[str, list[list[str]]]:
 
 
 def step_status(command: list[str]) -> str:
-    """'<the step's overrides>: N runs: d done, p partial (at f1-f2 frames), q pending' of one chain
-    command (`chains`), read from its run folders as runners.grid reads them."""
+    """'<the step's overrides>: N runs: d done, p partial (at f1-f2 frames; its pace and when its
+    next budgets come), q pending' of one chain command (`chains`), read from its run folders as
+    runners.grid reads them."""
     from runners.grid import status, tally
 
     at = command.index("runners.train") + 1
@@ -84,15 +90,59 @@ def step_status(command: list[str]) -> str:
     jobs = grid_jobs(name, overrides)
     runs = grid_runs(name, jobs, [o for o in overrides if o.startswith("hydra.")])
     states = [status(r.folder, r.total_frames) for r in runs]
-    frames = sorted(int(s.split()[1]) for s in states if s.startswith("partial"))
+    partial = sorted(((int(s.split()[1]), r) for s, r in zip(states, runs) if s.startswith("partial")),
+                     key=lambda pair: pair[0])
     count = tally(states)
     shown = [o for o in overrides if o.split("=")[0] not in ("logger", "progress", "algo.num_threads")]
     at_frames = ""
-    if frames:
-        span = f"{frames[0]:,}" if frames[0] == frames[-1] else f"{frames[0]:,}–{frames[-1]:,}"
-        at_frames = f" (at {span} frames)"
+    if partial:
+        first, last = partial[0][0], partial[-1][0]
+        span = f"{first:,}" if first == last else f"{first:,}–{last:,}"
+        at_frames = f" (at {span} frames{eta(partial[0][1].folder, first, partial[0][1].total_frames)})"
     return (f"{' '.join(shown)}: {len(runs)} runs: {count['done']} done, {count['partial']} partial{at_frames}, "
             f"{count['pending']} pending")
+
+
+def pace(folder: Path, window: int = PACE_WINDOW) -> float | None:
+    """Frames per second of the run over its last `window` frames of metrics.csv (its wall time
+    carries on over resumes); None without two rows that far apart in wall time."""
+    import csv
+
+    try:
+        with (folder / METRICS).open() as f:
+            rows = [(int(r["frames"]), float(r["wall_time_s"])) for r in csv.DictReader(f)]
+    except (OSError, KeyError, ValueError, TypeError):
+        return None
+    if len(rows) < 2:
+        return None
+    end_frames, end_wall = rows[-1]
+    start = next((r for r in rows if r[0] >= end_frames - window), rows[0])
+    if start[0] >= end_frames or end_wall <= start[1]:
+        return None
+    return (end_frames - start[0]) / (end_wall - start[1])
+
+
+def eta(folder: Path, frames: int, total: int | None) -> str:
+    """'; 11.7 frames/s over its last 5,000: 400k in 2.0 h, 1M in 16.3 h' for the slowest run of
+    a step (its next full-evaluation budget, from its config.yaml, and the step's total), or ''."""
+    rate = pace(folder)
+    if rate is None:
+        return ""
+    budgets = []
+    try:
+        saved = OmegaConf.load(folder / CONFIG)
+        budgets = [int(b) for b in (OmegaConf.select(saved, "eval.at_frames") or [])]
+    except (OSError, ValueError, TypeError):
+        pass
+    ahead = [b for b in sorted(budgets) if frames < b and (total is None or b < total)][:1]
+    if total is not None and total > frames:
+        ahead.append(total)
+    when = ", ".join(f"{_short(b)} in {(b - frames) / rate / 3600:.1f} h" for b in ahead)
+    return f"; {rate:.1f} frames/s over its last {PACE_WINDOW:,}" + (f": {when}" if when else "")
+
+
+def _short(frames: int) -> str:
+    return f"{frames // 1_000_000}M" if frames % 1_000_000 == 0 else f"{frames // 1000}k" if frames % 1000 == 0 else f"{frames:,}"
 
 
 def run_chains(runs: Path) -> int:

@@ -221,6 +221,19 @@ def test_status_counts_each_step_of_each_chain_from_its_folders(tmp_path, capsys
     assert lines[4].endswith(": 10 runs: 0 done, 0 partial, 10 pending")
 
 
+def test_status_gives_a_partial_step_its_pace_and_hours_to_its_next_budgets(tmp_path, capsys):
+    runs = tmp_path / "fidelity"
+    seed0 = runs / "monoped" / "substituted" / "5hz" / "mc" / "seed0"
+    seed0.mkdir(parents=True)
+    # 2,000 frames in 200 s over its last 5,000 (rows 20,000 s apart before them do not count)
+    (seed0 / "metrics.csv").write_text("frames,wall_time_s\n1000,100\n106000,20000\n110000,20400\n112000,20600\n")
+    (seed0 / "config.yaml").write_text("eval:\n  at_frames: [100000, 200000, 300000]\n")
+    runner.main(["status", str(runs)])
+    first = capsys.readouterr().out.splitlines()[0]
+    # 10 frames/s: 200k is 88,000 frames (2.4 h) away, the step's 1M 888,000 (24.7 h)
+    assert "1 partial (at 112,000 frames; 10.0 frames/s over its last 5,000: 200k in 2.4 h, 1M in 24.7 h), 4 pending" in first
+
+
 def test_page_refuses_a_page_without_its_block(published, tmp_path, capsys):
     page = tmp_path / "p.md"
     page.write_text("# no block\n")
