@@ -54,7 +54,7 @@ def scalars(result: dict) -> dict:
     return {k: v for k, v in result.items() if not isinstance(v, list)}
 
 
-def evaluate(policy, env, episodes: int, deterministic: bool = True) -> dict:
+def evaluate(policy, env, episodes: int, deterministic: bool = True, gamma: float | None = None) -> dict:
     """Run `episodes` episodes on `env` (batched, fresh terrain at every reset).
 
     Returns success_rate (fraction), normalized_return_mean/std, return_mean/std,
@@ -62,18 +62,21 @@ def evaluate(policy, env, episodes: int, deterministic: bool = True) -> dict:
     (ended by an unstable simulation, which also counts as a fall), and per-episode
     lists (each of length `episodes`, in episode order) `returns`, `successes`,
     `speeds` (m/s over the steps alive), `lengths` (control steps), `unstable` (bool).
+    With `gamma`, also what the learner maximises from the start state: the discounted return
+    Σ_t γ^t r_t of each episode (`discounted_returns`) and their mean (`discounted_return_mean`).
     """
     base = env.base_env
     n_env, max_steps = base.num_envs, base.max_steps
     bound = upper_bound(base.control_hz, float(base.task.episode_seconds), float(base.task.target_velocity))
     # per episode; unstable: ended by an unstable simulation (which counts as a fall)
-    returns, successes, speeds, lengths, unstable = [], [], [], [], []
+    returns, successes, speeds, lengths, unstable, discounted = [], [], [], [], [], []
     term_sums = {t: [] for t in base.term_names}
     mode = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
     with torch.no_grad(), set_exploration_type(mode):
         while len(returns) < episodes:
             td = env.reset()
             ret = torch.zeros(n_env, dtype=torch.float64)
+            disc, weight = torch.zeros(n_env, dtype=torch.float64), 1.0  # weight: γ^t
             speed = torch.zeros(n_env, dtype=torch.float64)
             terms = {t: torch.zeros(n_env, dtype=torch.float64) for t in base.term_names}
             steps = torch.zeros(n_env, dtype=torch.long)
@@ -84,7 +87,11 @@ def evaluate(policy, env, episodes: int, deterministic: bool = True) -> dict:
                 td = policy(td)
                 nxt = env.step(td)["next"]
                 live = alive.to(torch.float64)
-                ret += live * nxt["reward"].squeeze(-1).cpu().double()
+                reward = nxt["reward"].squeeze(-1).cpu().double()
+                ret += live * reward
+                if gamma is not None:
+                    disc += live * weight * reward
+                    weight *= gamma
                 speed += live * nxt["forward_velocity"].squeeze(-1).cpu().double()
                 for t in terms:
                     terms[t] += live * nxt["reward_terms", t].squeeze(-1).cpu().double()
@@ -97,6 +104,7 @@ def evaluate(policy, env, episodes: int, deterministic: bool = True) -> dict:
                 td = nxt
             take = min(n_env, episodes - len(returns))
             returns += ret[:take].tolist()
+            discounted += disc[:take].tolist()
             successes += (~fell[:take]).tolist()
             unstable += blew_up[:take].tolist()
             speeds += (speed[:take] / steps[:take].clamp(min=1)).tolist()
@@ -123,6 +131,9 @@ def evaluate(policy, env, episodes: int, deterministic: bool = True) -> dict:
     }
     for t, values in term_sums.items():
         result[f"term_{t}_mean"] = float(np.mean(values))
+    if gamma is not None:
+        result["discounted_returns"] = discounted
+        result["discounted_return_mean"] = float(np.mean(discounted))
     return result
 
 

@@ -143,6 +143,25 @@ def _old_loop_policy(algo, sac_state: dict, device):
     return policy
 
 
+def stand_still_policy(env):
+    """A constant command that holds every joint at θ_eq = 0 (the legs straight, the body's
+    initial pose) with the largest monoarticular stiffness (MO, MC; FI keeps its own) and no
+    biarticular pair: the baseline of a policy that only stands, which no learning is needed for."""
+    from muscoord.controllers import ImpedanceController
+
+    controller = next(t for t in env.transform if isinstance(t, ImpedanceController))
+    nj, nb = controller.n_joints, controller.n_biarticular
+    theta = -1.0 - 2.0 * controller.theta_low / controller.theta_span  # a with θ_eq = low + (a + 1)/2 span = 0
+    parts = [theta, torch.ones(nj) if controller.kind != "fi" else torch.ones(0),
+             -torch.ones(nb) if controller.kind == "mc" else torch.ones(0)]
+    action = torch.cat(parts).to(torch.float32)
+
+    def act(td: TensorDictBase) -> TensorDictBase:
+        td["action"] = action.to(td.device).expand(*td.batch_size, -1).clone()
+        return td
+    return act
+
+
 def random_policy(env):
     """Uniform random actions in [-1, 1]^d_a: the baseline of a policy that learnt nothing."""
     def act(td: TensorDictBase) -> TensorDictBase:

@@ -1,5 +1,5 @@
 """Re-evaluate a saved policy: `python -m runners.evaluate run=<run dir> [episodes=100]
-[terrain=uneven|flat] [seed=S] [stochastic=false] [policy=trained|random] [out=<file>]`.
+[terrain=uneven|flat] [seed=S] [stochastic=false] [policy=trained|random|stand] [out=<file>]`.
 
 Loads <run dir>/config.yaml and checkpoint.pt (or, in a folder of an exported policy,
 `runners.fidelity publish`, config.yaml and policy.pt), runs the deterministic policy (or the
@@ -8,8 +8,11 @@ from `seed` (default: the run's own evaluate seed, `muscoord.evaluation.eval_see
 terrain no training or evaluation episode of any run saw), and writes the fields of
 results.json to `out` (default <run dir>/evaluation.json). policy=random acts uniformly
 at random on the same terrain: the baseline of a policy that learnt nothing (default
-out: <run dir>/evaluation_random.json). Before running it checks that `out` can be
-written (a read-only run folder: pass out=<writable file>).
+out: <run dir>/evaluation_random.json); policy=stand holds the legs straight at the largest
+monoarticular stiffness, a constant command (muscoord.policies.stand_still_policy; default out:
+<run dir>/evaluation_stand.json). Beside the table's scores it gives what the learner maximises,
+the discounted return from the start state with the run's γ (`discounted_return_mean`).
+Before running it checks that `out` can be written (a read-only run folder: pass out=<writable file>).
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from muscoord.config import ConfigError
 from muscoord.evaluation import eval_seeds, evaluate, scalars
 from muscoord.make import TERRAINS, build_env
 from muscoord.checks import identity
-from muscoord.policies import load_policy, random_policy  # a run of either learner (algo=sac or sb3_sac)
+from muscoord.policies import load_policy, random_policy, stand_still_policy  # a run of either learner (algo=sac or sb3_sac)
 from muscoord.rundir import write_json_atomic
 from runners._args import parse_key_values
 
@@ -72,9 +75,9 @@ def main(argv=None) -> dict:
         if episodes < 1:
             raise ConfigError(f"episodes must be >= 1, got {episodes}")
         which = args.get("policy", "trained")
-        if which not in ("trained", "random"):
-            raise ConfigError(f"unknown policy {which!r}; allowed: trained, random")
-        default = "evaluation.json" if which == "trained" else "evaluation_random.json"
+        if which not in ("trained", "random", "stand"):
+            raise ConfigError(f"unknown policy {which!r}; allowed: trained, random, stand")
+        default = "evaluation.json" if which == "trained" else f"evaluation_{which}.json"
         path = Path(args.get("out", run_dir / default))
         check_writable(path)
     except (ConfigError, ValueError) as err:
@@ -82,12 +85,13 @@ def main(argv=None) -> dict:
         sys.exit(2)
     env = build_env(cfg, num_envs=min(episodes, int(cfg.eval.episodes)), seed=seed, terrain=terrain,
                     device=args.get("device", "cpu"))
-    if which == "random":
-        policy = random_policy(env)
-    result = evaluate(policy, env, episodes, deterministic=not stochastic)
+    if which != "trained":
+        policy = {"random": random_policy, "stand": stand_still_policy}[which](env)
+    gamma = float(cfg.algo.gamma)
+    result = evaluate(policy, env, episodes, deterministic=not stochastic, gamma=gamma)
     out = {**identity(cfg), **scalars(result),
            "trained_frames": frames, "terrain": terrain, "eval_seed": seed, "stochastic": stochastic,
-           "policy": which}
+           "policy": which, "gamma": gamma}
     try:
         write_json_atomic(out, path)
     except (OSError, RuntimeError) as err:  # unwritable after all (full disk, ...): keep the result on stdout
@@ -95,8 +99,8 @@ def main(argv=None) -> dict:
         print(f"error: {err}; the result above was not saved", file=sys.stderr)
         sys.exit(2)
     print(f"{path}: success {100 * out['success_rate']:.0f}%, normalized return "
-          f"{out['normalized_return_mean']:.3f} ± {out['normalized_return_std']:.3f} "
-          f"over {out['episodes']} episodes")
+          f"{out['normalized_return_mean']:.3f} ± {out['normalized_return_std']:.3f}, discounted return "
+          f"(γ={gamma:g}, what the learner maximises) {out['discounted_return_mean']:.2f} over {out['episodes']} episodes")
     return out
 
 

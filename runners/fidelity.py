@@ -6,10 +6,11 @@
     python -m runners.fidelity page                                   # docs/fidelity.md + docs/img/fidelity.png
 
 `train RUNS [--dry-run]` runs experiment=fidelity into RUNS as two chains of
-`runners.train` at the lowest priority (nice 19), one torch thread each: MC to 1M frames;
-MO and FI300 to 300k, then the two ablations of MC (muscoord.report.fidelity.ABLATIONS, 200k
-frames each, into RUNS_ablations/<name>: a sibling, so that no report of RUNS mixes them with
-MC's own runs), then MO and FI300 on to 1M (an extension). It trains or resumes every pack
+`runners.train` at the lowest priority (nice 19), one torch thread each: MC to 1M frames,
+then one ablation of MC; MO and FI300 to 300k, then the other two ablations of MC, then MO and
+FI300 on to 1M (an extension). The ablations (muscoord.report.fidelity.ABLATIONS, their chain
+ABLATION_CHAIN) run 200k frames each into RUNS_ablations/<name>: a sibling, so that no report
+of RUNS mixes them with MC's own runs. It trains or resumes every pack
 where it stopped, so the same command goes on after any stop; each chain's output is
 appended to RUNS.<chain>.log. SIGTERM or SIGINT is passed to the trainings (they checkpoint).
 
@@ -61,19 +62,29 @@ def ablation_runs(runs: Path) -> Path:
     return runs.parent / f"{runs.name}_ablations"
 
 
+# which chain runs each ablation after its required work, in this order: the MC chain once MC has
+# its 1M, the other once MO and FI300 have their 300k (each chain then holds about 20 h on the
+# 2-core EPYC VM); long_horizon first, as the measured objective points at it (docs/fidelity.md)
+ABLATION_CHAIN = {"long_horizon": "mo_fi300", "hopper_mass": "mo_fi300", "hopper_ctrl_cost": "mc"}
+
+
 def chains(runs: Path) -> dict[str, list[list[str]]]:
     """{chain name: its runners.train commands, run one after another}: the fidelity run's plan.
-    The second chain's two ablations (about 7.5 core-hours) come after MO and FI300 reach 300k,
-    which balances the chains: each holds about 0.9M frames of the issue's required work."""
+    Each chain does its share of the issue's required work first (MC to 1M; MO and FI300 to 300k),
+    then its ablations (ABLATION_CHAIN, about 3.7 core-hours each); the second chain then takes
+    MO and FI300 on to 1M."""
     train = [sys.executable, "-m", "runners.train", "-m", "experiment=fidelity"]
     common = ["logger=none", "progress=false", "algo.num_threads=1"]
-    ablations = [train + ["controller=mc", f"total_frames={fidelity.ABLATION_FRAMES}", *overrides] + common
+    ablations = {name: train + ["controller=mc", f"total_frames={fidelity.ABLATION_FRAMES}", *overrides] + common
                  + [f"hydra.sweep.dir={ablation_runs(runs) / name}"]
-                 for name, (overrides, _) in fidelity.ABLATIONS.items()]
+                 for name, (overrides, _) in fidelity.ABLATIONS.items()}
     common = common + [f"hydra.sweep.dir={runs}"]
-    return {"mc": [train + ["controller=mc"] + common],
+
+    def of(chain: str) -> list[list[str]]:
+        return [ablations[name] for name, runs_in in ABLATION_CHAIN.items() if runs_in == chain]
+    return {"mc": [train + ["controller=mc"] + common, *of("mc")],
             "mo_fi300": [train + ["controller=mo,fi300", "total_frames=300000"] + common,
-                         *ablations,
+                         *of("mo_fi300"),
                          train + ["controller=mo,fi300"] + common]}
 
 

@@ -164,3 +164,45 @@ def test_evaluate_writes_and_uses_its_own_seed(run_folder, capsys):
     assert saved["episodes"] == 2 and saved == json.loads(json.dumps(out))
     assert saved["eval_seed"] == eval_seeds(1, 1_000_000).evaluate == 1_000_006
     assert not list(run_folder.glob(".*probe*"))    # the write check left nothing behind
+
+
+# ---------------------------------------------------------------- the learner's objective, a standing baseline
+
+
+@pytest.mark.parametrize("controller", ["mo", "mc", "fi300"])
+def test_stand_still_commands_straight_legs_at_the_largest_monoarticular_stiffness(controller):
+    """Decoded by the controller: θ_eq = 0 rad on every joint; k = k_max (1500 Nm/rad) on every
+    monoarticular pair (FI: its own 300), 0 on every biarticular one."""
+    from muscoord.controllers import ImpedanceController
+    from muscoord.policies import stand_still_policy
+
+    env = build_env(env_config("monoped", controller, "substituted", 5), num_envs=2, seed=0)
+    action = stand_still_policy(env)(env.reset())["action"]
+    assert action.shape == (2, {"mo": 6, "mc": 8, "fi300": 3}[controller])
+    theta, k = next(t for t in env.transform if isinstance(t, ImpedanceController)).decode(action)
+    assert torch.allclose(theta, torch.zeros(2, 3), atol=1e-6)
+    assert torch.allclose(k[:, :3], torch.full((2, 3), 300.0 if controller == "fi300" else 1500.0))
+    assert k.shape[1] == 5 and torch.all(k[:, 3:] == 0)  # the body's two biarticular pairs, unused
+
+
+def test_the_discounted_return_is_the_sum_of_gamma_powers_times_each_reward():
+    """evaluate(gamma=γ): Σ_t γ^t r_t per episode, recomputed here from a second rollout of the
+    same constant command on the same terrain; γ = 1 gives the plain return. On flat ground the
+    straight, stiff MO monoped stands for the whole 20 s (100 control steps at 5 Hz)."""
+    from muscoord.policies import stand_still_policy
+
+    def env():
+        return build_env(env_config("monoped", "mo", "substituted", 5), num_envs=2, seed=4, terrain="flat")
+    one, half = (evaluate(stand_still_policy(e), e, 2, gamma=g) for e, g in ((env(), 1.0), (env(), 0.5)))
+    assert one["discounted_returns"] == pytest.approx(one["returns"], rel=1e-12)
+    assert one["lengths"] == [100, 100] and one["success_rate"] == 1.0
+    e = env()
+    policy, td, rewards = stand_still_policy(e), e.reset(), []
+    for _ in range(100):
+        td = e.step(policy(td))
+        rewards.append(td["next", "reward"].reshape(-1).double())
+        td = e.step_mdp(td)
+    by_hand = sum(0.5 ** t * r for t, r in enumerate(rewards))
+    assert half["discounted_returns"] == pytest.approx(by_hand.tolist(), rel=1e-9)
+    assert half["discounted_return_mean"] == pytest.approx(float(by_hand.mean()))
+    assert "discounted_returns" not in evaluate(policy, env(), 2)  # only when asked for

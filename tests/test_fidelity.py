@@ -195,17 +195,22 @@ def test_ablations_are_read_apart_and_paired_by_seed_against_mc(published, tmp_p
     assert "| hopper_ctrl_cost | `task.reward.ctrl_weight=9.877e-08` | 0 | not run to 200k yet |" in text
 
 
-def test_train_plans_the_ablations_after_300k_and_outside_the_sweep(tmp_path, capsys):
+def test_train_plans_each_ablation_once_after_its_chains_required_work_and_outside_the_sweep(tmp_path, capsys):
     runs = tmp_path / "fidelity"
     runner.main(["train", str(runs), "--dry-run"])
     lines = capsys.readouterr().out.splitlines()
+    first = [line for line in lines if line.startswith("mc: ")]
     second = [line for line in lines if line.startswith("mo_fi300: ")]
+    assert "controller=mc " in first[0] and "total_frames" not in first[0]          # MC to 1M first
     assert "controller=mo,fi300 total_frames=300000" in second[0] and "total_frames" not in second[-1]
-    middle = second[1:-1]
-    assert len(middle) == len(fidelity.ABLATIONS) == 2
-    for line, (name, (overrides, _)) in zip(middle, fidelity.ABLATIONS.items()):
-        assert "controller=mc total_frames=200000 " + " ".join(overrides) in line
-        assert line.endswith(f"hydra.sweep.dir={tmp_path / 'fidelity_ablations' / name}")
+    assert set(runner.ABLATION_CHAIN) == set(fidelity.ABLATIONS)                       # every ablation has its chain
+    planned = first[1:] + second[1:-1]
+    assert len(planned) == len(fidelity.ABLATIONS) == 3
+    assert "algo.c_nu=0.1" in second[1]                                                # long_horizon first
+    for name, (overrides, _) in fidelity.ABLATIONS.items():
+        mine = [line for line in planned if line.endswith(f"hydra.sweep.dir={tmp_path / 'fidelity_ablations' / name}")]
+        assert len(mine) == 1 and mine[0].startswith(f"{runner.ABLATION_CHAIN[name]}: ")
+        assert "controller=mc total_frames=200000 " + " ".join(overrides) in mine[0]
 
 
 def test_status_counts_each_step_of_each_chain_from_its_folders(tmp_path, capsys):
@@ -215,10 +220,10 @@ def test_status_counts_each_step_of_each_chain_from_its_folders(tmp_path, capsys
     (seed0 / "metrics.csv").write_text("frames,episodes\n500,1\n1234,2\n")
     runner.main(["status", str(runs)])
     lines = capsys.readouterr().out.splitlines()
-    assert len(lines) == 5 and [line.split(":")[0] for line in lines] == ["mc 1/1"] + [f"mo_fi300 {i}/4" for i in range(1, 5)]
-    assert lines[0] == f"mc 1/1: controller=mc hydra.sweep.dir={runs}: 5 runs: 0 done, 1 partial (at 1,234 frames), 4 pending"
-    assert lines[2].endswith(f"hopper_mass: 5 runs: 0 done, 0 partial, 5 pending") and "task.density=1000" in lines[2]
-    assert lines[4].endswith(": 10 runs: 0 done, 0 partial, 10 pending")
+    assert [line.split(":")[0] for line in lines] == ["mc 1/2", "mc 2/2"] + [f"mo_fi300 {i}/4" for i in range(1, 5)]
+    assert lines[0] == f"mc 1/2: controller=mc hydra.sweep.dir={runs}: 5 runs: 0 done, 1 partial (at 1,234 frames), 4 pending"
+    assert lines[4].endswith(f"hopper_mass: 5 runs: 0 done, 0 partial, 5 pending") and "task.density=1000" in lines[4]
+    assert lines[5].endswith(": 10 runs: 0 done, 0 partial, 10 pending")
 
 
 def test_status_gives_a_partial_step_its_pace_and_hours_to_its_next_budgets(tmp_path, capsys):
