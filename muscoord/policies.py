@@ -23,6 +23,7 @@ from tensordict import TensorDictBase
 
 from muscoord.checkpoint import CheckpointError, load_checkpoint, write_atomic
 from muscoord.config import ConfigError, load_group
+from muscoord.controllers import ImpedanceController
 from muscoord.learners import packed, sb3
 from muscoord.packed_sac import make_policy
 from muscoord.rundir import CHECKPOINT, CONFIG, RUN_LOG
@@ -147,8 +148,6 @@ def stand_still_policy(env):
     """A constant command that holds every joint at θ_eq = 0 (the legs straight, the body's
     initial pose) with the largest monoarticular stiffness (MO, MC; FI keeps its own) and no
     biarticular pair: the baseline of a policy that only stands, which no learning is needed for."""
-    from muscoord.controllers import ImpedanceController
-
     controller = next(t for t in env.transform if isinstance(t, ImpedanceController))
     nj, nb = controller.n_joints, controller.n_biarticular
     theta = -1.0 - 2.0 * controller.theta_low / controller.theta_span  # a with θ_eq = low + (a + 1)/2 span = 0
