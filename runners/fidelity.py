@@ -33,6 +33,7 @@ clone rebuilds the page without the run folders. An exported policy scores as a 
 from __future__ import annotations
 
 import argparse
+import csv
 import os
 import signal
 import subprocess
@@ -47,6 +48,7 @@ from muscoord.grid import grid_jobs, grid_runs
 from muscoord.publish import publish
 from muscoord.report import fidelity
 from muscoord.report.budgets_at import Margins
+from muscoord.report.budgets_at_figure import frames_label
 from muscoord.rundir import CONFIG, METRICS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -117,8 +119,6 @@ def step_status(command: list[str]) -> str:
 def pace(folder: Path, window: int = PACE_WINDOW) -> float | None:
     """Frames per second of the run over its last `window` frames of metrics.csv (its wall time
     carries on over resumes); None without two rows that far apart in wall time."""
-    import csv
-
     try:
         with (folder / METRICS).open() as f:
             rows = [(int(r["frames"]), float(r["wall_time_s"])) for r in csv.DictReader(f)]
@@ -148,12 +148,8 @@ def eta(folder: Path, frames: int, total: int | None) -> str:
     ahead = [b for b in sorted(budgets) if frames < b and (total is None or b < total)][:1]
     if total is not None and total > frames:
         ahead.append(total)
-    when = ", ".join(f"{_short(b)} in {(b - frames) / rate / 3600:.1f} h" for b in ahead)
+    when = ", ".join(f"{frames_label(b)} in {(b - frames) / rate / 3600:.1f} h" for b in ahead)
     return f"; {rate:.1f} frames/s over its last {PACE_WINDOW:,}" + (f": {when}" if when else "")
-
-
-def _short(frames: int) -> str:
-    return f"{frames // 1_000_000}M" if frames % 1_000_000 == 0 else f"{frames // 1000}k" if frames % 1000 == 0 else f"{frames:,}"
 
 
 def run_chains(runs: Path) -> int:
