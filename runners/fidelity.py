@@ -219,7 +219,7 @@ def main(argv=None) -> None:
         if args.command == "status":
             for name, commands in chains(Path(args.runs).expanduser().resolve()).items():
                 for i, command in enumerate(commands, 1):
-                    print(f"{name} {i}/{len(commands)}: {step_status(command)}")
+                    print(f"{name} {i}/{len(commands)}: {step_status(command)}", flush=True)
             return
         if args.command == "publish":
             runs = Path(args.runs).expanduser()
@@ -235,6 +235,9 @@ def main(argv=None) -> None:
                                 ablated=fidelity.read_ablations(args.source))
             budgets = ", ".join(f"{fidelity.grid.label(t)} {len(s.budgets)} budgets" for t, s in table.items())
             print(f"{args.page}, {args.figure}: {budgets}")
+    except BrokenPipeError:  # the reader stopped early (`status ... | head`): nothing went wrong
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so the exit's flush fails not
+        sys.exit(0)
     except (ConfigError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)

@@ -226,6 +226,16 @@ def test_status_counts_each_step_of_each_chain_from_its_folders(tmp_path, capsys
     assert lines[5].endswith(": 10 runs: 0 done, 0 partial, 10 pending")
 
 
+def test_status_read_by_a_reader_that_stops_early_ends_quietly(tmp_path):
+    """`status RUNS | head -1`: the pipe closes before status writes; no error, no traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "runners.fidelity", "status", str(tmp_path / "fidelity")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    proc.stdout.close()  # before the interpreter has even started: its first line meets a closed pipe
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 0 and err == ""
+
+
 def test_status_gives_a_partial_step_its_pace_and_hours_to_its_next_budgets(tmp_path, capsys):
     runs = tmp_path / "fidelity"
     seed0 = runs / "monoped" / "substituted" / "5hz" / "mc" / "seed0"
