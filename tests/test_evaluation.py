@@ -166,6 +166,19 @@ def test_evaluate_writes_and_uses_its_own_seed(run_folder, capsys):
     assert not list(run_folder.glob(".*probe*"))    # the write check left nothing behind
 
 
+def test_a_baseline_policy_records_no_trained_frames_of_the_folder_it_ran_in(run_folder):
+    """policy=random/stand learnt nothing: their files must not claim the run's frames."""
+    from runners.evaluate import main
+
+    checkpoint = torch.load(run_folder / "checkpoint.pt", weights_only=False)
+    torch.save({**checkpoint, "frames": 1234}, run_folder / "checkpoint.pt")
+    assert main([f"run={run_folder}", "episodes=1"])["trained_frames"] == 1234
+    for which in ("random", "stand"):
+        main([f"run={run_folder}", "episodes=1", f"policy={which}"])
+        saved = json.loads((run_folder / f"evaluation_{which}.json").read_text())
+        assert saved["policy"] == which and saved["trained_frames"] == 0
+
+
 # ---------------------------------------------------------------- the learner's objective, a standing baseline
 
 
