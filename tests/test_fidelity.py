@@ -164,15 +164,15 @@ def test_conclusion_reads_reproduced_or_not_at_the_targets(published):
         path = published / "monoped" / "substituted" / "5hz" / "mc" / f"seed{seed}" / "results_at"
         (path / "1000000.json").write_text(json.dumps({"success_rate": 0.40, "normalized_return_mean": 0.5}))
     lines = fidelity.conclusion(fidelity.read(published))
-    assert lines[-1] == "**The row is not reproduced** within ±15 points at the target budgets: MC outside."
+    assert lines[-1] == "**The row is not reproduced** within ±15 points at the target budgets: MC outside at its target."
     assert lines[0].startswith("- MC: 40.0 % at 1M against the paper's 95.8 % (-55.8 points, outside ±15)")
     for seed in range(5):            # MC short of its target: MO's miss decides the row, MC's cell stays open
         (published / "monoped" / "substituted" / "5hz" / "mc" / f"seed{seed}" / "results_at" / "1000000.json").unlink()
         (published / "monoped" / "substituted" / "5hz" / "mo" / f"seed{seed}" / "results_at" / "300000.json").write_text(
             json.dumps({"success_rate": 0.0, "normalized_return_mean": 0.08}))
     lines = fidelity.conclusion(fidelity.read(published))
-    assert lines[-1] == ("**The row is not reproduced** within ±15 points at the target budgets: MO outside "
-                         "(not yet at its target, so still open: MC 1M).")
+    assert lines[-1] == ("**The row is not reproduced** within ±15 points at the target budgets: MO outside at "
+                         "its target. Still open, short of their targets: MC at 1M.")
 
 
 def test_ablations_are_read_apart_and_paired_by_seed_against_mc(published, tmp_path):

@@ -235,10 +235,10 @@ def conclusion(table: dict[str, Series], margins: Margins = Margins()) -> list[s
     if all(v is True for v in verdicts):
         verdict = f"**The row is reproduced** within ±{WITHIN:g} points of success at the target budgets."
     elif any(v is False for v in verdicts):
-        pending = [f"{_label(t)} {frames_label(TARGET[t])}" for t, v in zip(PAPER, verdicts) if v is None]
+        pending = [f"{_label(t)} at {frames_label(TARGET[t])}" for t, v in zip(PAPER, verdicts) if v is None]
         verdict = (f"**The row is not reproduced** within ±{WITHIN:g} points at the target budgets: "
-                   + ", ".join(_label(t) for t, v in zip(PAPER, verdicts) if v is False) + " outside"
-                   + (f" (not yet at its target, so still open: {', '.join(pending)})." if pending else "."))
+                   + ", ".join(_label(t) for t, v in zip(PAPER, verdicts) if v is False) + " outside at its target."
+                   + (f" Still open, short of their targets: {', '.join(pending)}." if pending else ""))
     else:
         verdict = ("**Not yet known**: not every controller has reached its target budget "
                    f"({', '.join(f'{_label(t)} {frames_label(b)}' for t, b in TARGET.items())}).")
