@@ -10,8 +10,8 @@ results.json to `out` (default <run dir>/evaluation.json). policy=random acts un
 at random on the same terrain: the baseline of a policy that learnt nothing (default
 out: <run dir>/evaluation_random.json); policy=stand holds the legs straight at the largest
 monoarticular stiffness, a constant command (muscoord.policies.stand_still_policy; default out:
-<run dir>/evaluation_stand.json); either records trained_frames 0. Beside the table's scores it gives what the learner maximises,
-the discounted return from the start state with the run's γ (`discounted_return_mean`).
+<run dir>/evaluation_stand.json); either records trained_frames 0. Beside the table's scores it
+gives what the learner maximises, the discounted return from the start state with the run's γ (`discounted_return_mean`).
 Before running it checks that `out` can be written (a read-only run folder: pass out=<writable file>).
 """
 

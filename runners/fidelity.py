@@ -236,7 +236,7 @@ def main(argv=None) -> None:
             budgets = ", ".join(f"{fidelity.grid.label(t)} {len(s.budgets)} budget{'s' * (len(s.budgets) != 1)}" for t, s in table.items())
             print(f"{args.page}, {args.figure}: {budgets}")
     except BrokenPipeError:  # the reader stopped early (`status ... | head`): nothing went wrong
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so the exit's flush fails not
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # the flush at exit must not fail again
         sys.exit(0)
     except (ConfigError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)

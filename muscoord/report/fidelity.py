@@ -235,9 +235,10 @@ def conclusion(table: dict[str, Series], margins: Margins = Margins()) -> list[s
     if all(v is True for v in verdicts):
         verdict = f"**The row is reproduced** within ±{WITHIN:g} points of success at the target budgets."
     elif any(v is False for v in verdicts):
+        outside = [_label(t) for t, v in zip(PAPER, verdicts) if v is False]
         pending = [f"{_label(t)} at {frames_label(TARGET[t])}" for t, v in zip(PAPER, verdicts) if v is None]
         verdict = (f"**The row is not reproduced** within ±{WITHIN:g} points at the target budgets: "
-                   + ", ".join(_label(t) for t, v in zip(PAPER, verdicts) if v is False) + " outside at its target."
+                   + ", ".join(outside) + (" outside at its target." if len(outside) == 1 else " outside at their targets.")
                    + (f" Still open, short of their targets: {', '.join(pending)}." if pending else ""))
     else:
         verdict = ("**Not yet known**: not every controller has reached its target budget "
