@@ -11,7 +11,8 @@ at random on the same terrain: the baseline of a policy that learnt nothing (def
 out: <run dir>/evaluation_random.json); policy=stand holds the legs straight at the largest
 monoarticular stiffness, a constant command (muscoord.policies.stand_still_policy; default out:
 <run dir>/evaluation_stand.json); either records trained_frames 0. Beside the table's scores it
-gives what the learner maximises, the discounted return from the start state with the run's γ (`discounted_return_mean`).
+gives what the learner maximises, the discounted return from the start state with the run's γ
+(`discounted_return_mean`).
 Before running it checks that `out` can be written (a read-only run folder: pass out=<writable file>).
 """
 
@@ -90,8 +91,8 @@ def main(argv=None) -> dict:
     gamma = float(cfg.algo.gamma)
     result = evaluate(policy, env, episodes, deterministic=not stochastic, gamma=gamma)
     out = {**identity(cfg), **scalars(result),
-           "trained_frames": frames if which == "trained" else 0, "terrain": terrain, "eval_seed": seed, "stochastic": stochastic,
-           "policy": which, "gamma": gamma}
+           "trained_frames": frames if which == "trained" else 0, "terrain": terrain, "eval_seed": seed,
+           "stochastic": stochastic, "policy": which, "gamma": gamma}
     try:
         write_json_atomic(out, path)
     except (OSError, RuntimeError) as err:  # unwritable after all (full disk, ...): keep the result on stdout

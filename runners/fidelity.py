@@ -233,7 +233,8 @@ def main(argv=None) -> None:
             table = fidelity.read(args.source)
             fidelity.write_page(table, Path(args.page), Path(args.figure), margins,
                                 ablated=fidelity.read_ablations(args.source))
-            budgets = ", ".join(f"{fidelity.grid.label(t)} {len(s.budgets)} budget{'s' * (len(s.budgets) != 1)}" for t, s in table.items())
+            budgets = ", ".join(f"{fidelity.grid.label(t)} {len(s.budgets)} budget{'s' * (len(s.budgets) != 1)}"
+                                for t, s in table.items())
             print(f"{args.page}, {args.figure}: {budgets}")
     except BrokenPipeError:  # the reader stopped early (`status ... | head`): nothing went wrong
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # the flush at exit must not fail again

@@ -238,7 +238,8 @@ def conclusion(table: dict[str, Series], margins: Margins = Margins()) -> list[s
         outside = [_label(t) for t, v in zip(PAPER, verdicts) if v is False]
         pending = [f"{_label(t)} at {frames_label(TARGET[t])}" for t, v in zip(PAPER, verdicts) if v is None]
         verdict = (f"**The row is not reproduced** within ±{WITHIN:g} points at the target budgets: "
-                   + ", ".join(outside) + (" outside at its target." if len(outside) == 1 else " outside at their targets.")
+                   + ", ".join(outside) + (" outside at its target." if len(outside) == 1
+                                           else " outside at their targets.")
                    + (f" Still open, short of their targets: {', '.join(pending)}." if pending else ""))
     else:
         verdict = ("**Not yet known**: not every controller has reached its target budget "
