@@ -276,8 +276,9 @@ def figure(table: dict[str, Series], path: Path) -> Path:
         ax.xaxis.set_major_formatter(lambda x, _: frames_label(x))
         ax.grid(alpha=0.3)
     axes[0].set_ylim(-3, 103)
-    axes[0].legend(title="ours (bold: mean, band: 95 % CI, faint: seeds); dashed: paper", fontsize=8,
-                   title_fontsize=8, loc="upper left")
+    handles, labels = axes[0].get_legend_handles_labels()  # below the plots: inside, it hid MC's paper line
+    fig.legend(handles, labels, title="ours (bold: mean, band: 95 % CI, faint: seeds); dashed: paper",
+               fontsize=8, title_fontsize=8, loc="outside lower center", ncol=len(labels))
     fig.suptitle("Monoped, 5 Hz, substituted observations: ours against the paper")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
