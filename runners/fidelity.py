@@ -49,7 +49,7 @@ from muscoord.publish import publish
 from muscoord.report import fidelity
 from muscoord.report.budgets_at import Margins
 from muscoord.report.budgets_at_figure import frames_label
-from muscoord.rundir import CONFIG, METRICS
+from muscoord.rundir import CONFIG, METRICS, RESULTS_AT
 
 ROOT = Path(__file__).resolve().parent.parent
 PUBLISHED = ROOT / "docs" / "data" / "fidelity"
@@ -225,7 +225,7 @@ def main(argv=None) -> None:
             runs = Path(args.runs).expanduser()
             done = publish(runs, args.to)
             ablated = ablation_runs(runs.resolve())
-            if ablated.is_dir() and any(ablated.rglob(CONFIG)):
+            if ablated.is_dir() and any(ablated.rglob(f"{RESULTS_AT}/*.json")):  # one has a budget: started ones do not count
                 done += publish(ablated, Path(args.to) / fidelity.ABLATIONS_DIR)
             print(f"{args.to}: {len(done)} runs published (config.yaml, results_at/, policy.pt)")
         else:

@@ -57,6 +57,27 @@ def test_publish_copies_evaluations_and_the_actor_never_a_checkpoint(tiny_run, t
     assert frames_a == frames_b == 200 and torch.equal(a, b)
 
 
+def test_publish_goes_on_while_the_ablations_have_only_started(tiny_run, tmp_path, capsys):
+    """An ablation's runs exist (config.yaml, no results_at/) before their first budget: the row
+    is published all the same, and the ablations once one of them has a budget."""
+    root, _ = tiny_run
+    runs = tmp_path / "fidelity"
+    shutil.copytree(root, runs)
+    begun = tmp_path / "fidelity_ablations" / "long_horizon" / "monoped" / "substituted" / "5hz" / "mc" / "seed0"
+    begun.mkdir(parents=True)
+    shutil.copyfile(runs / "monoped" / "substituted" / "5hz" / "mc" / "seed0" / "config.yaml", begun / "config.yaml")
+    dest = tmp_path / "published"
+    runner.main(["publish", str(runs), "--to", str(dest)])
+    assert capsys.readouterr().out.strip() == f"{dest}: 1 runs published (config.yaml, results_at/, policy.pt)"
+    assert not (dest / fidelity.ABLATIONS_DIR).exists()
+    shutil.rmtree(begun.parents[3])
+    shutil.copytree(runs / "monoped", begun.parents[3])  # the ablation's run with its first budgets
+    runner.main(["publish", str(runs), "--to", str(dest)])
+    assert capsys.readouterr().out.strip() == f"{dest}: 2 runs published (config.yaml, results_at/, policy.pt)"
+    assert (dest / fidelity.ABLATIONS_DIR / "long_horizon" / "monoped" / "substituted" / "5hz" / "mc" / "seed0"
+            / "results_at" / "200.json").is_file()
+
+
 def test_evaluate_scores_an_exported_policy_as_its_run(tiny_run, tmp_path, capsys):
     root, run = tiny_run
     dest = tmp_path / "published"
