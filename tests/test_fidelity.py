@@ -211,9 +211,25 @@ def test_ablations_are_read_apart_and_paired_by_seed_against_mc(published, tmp_p
     page.write_text(f"{fidelity.BEGIN}\n{fidelity.END}\n")
     runner.main(["page", "--from", str(published), "--page", str(page), "--figure", str(tmp_path / "f.png")])
     text = page.read_text()
-    assert "| hopper_mass | `task.density=1000` | 4 | 59.5 [" in text and "| +7.5 [" in text
+    assert "| hopper_mass | `task.density=1000` | 200k | 4 | 59.5 [" in text and "| +7.5 [" in text
     assert "| 0.600 [0.600, 0.600] | 0.700 [0.700, 0.700] | +0.100 [0.100, 0.100] |" in text
-    assert "| hopper_ctrl_cost | `task.reward.ctrl_weight=9.877e-08` | 0 | not run to 200k yet |" in text
+    assert "| hopper_ctrl_cost | `task.reward.ctrl_weight=9.877e-08` | – | 0 | not run yet |" in text
+
+
+def test_an_ablation_short_of_its_budget_is_read_at_its_largest_shared_budget_labelled_interim(published, tmp_path):
+    """Until it reaches 200k, an ablation is paired with MC at the largest budget both have, and says so."""
+    ablated = published / fidelity.ABLATIONS_DIR / "long_horizon"
+    for seed in range(5):                              # at 100k only: MC's 100k is 28-32 %, return 0.45
+        _published(ablated, "mc", seed, {100_000: (0.40, 0.55)})
+    table, found = fidelity.read(published), fidelity.read_ablations(published)
+    assert fidelity.ablation_budget(table["mc"], found["long_horizon"]) == 100_000
+    lines = fidelity.ablation_lines(table["mc"], found)
+    row = next(line for line in lines if line.startswith("| long_horizon |"))
+    assert row.startswith("| long_horizon | `algo.c_nu=0.1` | 100k (interim) | 5 | 30.0 [") and "| +10.0 [" in row
+    assert "| +0.100 [0.100, 0.100] |" in row
+    (ablated / "monoped" / "substituted" / "5hz" / "mc" / "seed0" / "results_at" / "200000.json").write_text(
+        json.dumps({"success_rate": 0.5, "normalized_return_mean": 0.5}))     # one seed at 200k: not whole there
+    assert fidelity.ablation_budget(table["mc"], fidelity.read_ablations(published)["long_horizon"]) == 100_000
 
 
 def test_train_plans_each_ablation_once_after_its_chains_required_work_and_outside_the_sweep(tmp_path, capsys):

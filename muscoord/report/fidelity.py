@@ -7,7 +7,7 @@
 The page counts a budget once every published seed of the controller has its full evaluation
 there (a pack's members reach a budget together), so a budget is either whole or absent.
 The ablations live below `<dest>/ablations/<name>/` (the same layout); each is read against MC
-at ABLATION_FRAMES, paired by seed. Torch-free, as the rest of muscoord.report.
+at ABLATION_FRAMES (until then, interim, at the largest budget both have), paired by seed. Torch-free, as the rest of muscoord.report.
 """
 
 from __future__ import annotations
@@ -103,29 +103,37 @@ def paired_difference(baseline: Series, ablated: Series, frames: int, metric: st
     return None if not diffs else Change(*_mean_ci(diffs), len(diffs))
 
 
+def ablation_budget(baseline: Series, s: Series, frames: int = ABLATION_FRAMES) -> int | None:
+    """The budget an ablation is read at: `frames` once both it and MC have it whole, else (an interim
+    reading) the largest budget below `frames` that both have; None where they share none."""
+    shared = [b for b in s.budgets if b <= frames and b in baseline.values]
+    return max(shared) if shared else None
+
+
 def ablation_lines(baseline: Series | None, ablated: dict[str, Series], frames: int = ABLATION_FRAMES) -> list[str]:
-    """The page's ablation table: per ABLATIONS entry, MC and MC-with-the-change at `frames`, paired by seed."""
-    lines = ["| ablation | changed | n paired | MC success (%) | ablated success (%) | Δ success (pp) [95 % CI] "
-             "| MC return | ablated return | Δ return [95 % CI] |", "|---|---|---|---|---|---|---|---|---|"]
+    """The page's ablation table: per ABLATIONS entry, MC and MC-with-the-change at `frames` (or, labelled
+    interim, at the largest budget below it that both have), paired by seed."""
+    lines = ["| ablation | changed | frames | n paired | MC success (%) | ablated success (%) | Δ success (pp) "
+             "[95 % CI] | MC return | ablated return | Δ return [95 % CI] |", "|---|---|---|---|---|---|---|---|---|---|"]
     for name, (overrides, _) in ABLATIONS.items():
         changed = ", ".join(f"`{o}`" for o in overrides)
         s = ablated.get(name)
-        if baseline is None or frames not in baseline.values:
-            why = f"MC has no whole {frames_label(frames)} budget yet"
-        elif s is None or frames not in s.values:
-            why = f"not run to {frames_label(frames)} yet"
-        else:
-            seeds = set(s.seed_of[r] for r in s.values[frames])
-            base = {m: aggregate([v for seed, v in per_seed(baseline, frames, m).items() if seed in seeds])
-                    for m in SHOWN}   # MC on the ablation's seeds only
-            d = {m: paired_difference(baseline, s, frames, m) for m in SHOWN}
-            n = 0 if d["success"] is None else d["success"].n
-            lines.append(f"| {name} | {changed} | {n} | {show(base['success'], 1)} | "
-                         f"{show(s.stat(frames, 'success'), 1)} | {show(d['success'], 1, signed=True)} | "
-                         f"{show(base['normalized_return'], 3)} | "
-                         f"{show(s.stat(frames, 'normalized_return'), 3)} | {show(d['normalized_return'], 3, signed=True)} |")
+        at = None if baseline is None or s is None else ablation_budget(baseline, s, frames)
+        if at is None:
+            why = ("not run yet" if s is None or not s.budgets else
+                   "no budget shared with MC yet" if baseline is not None else "MC has no whole budget yet")
+            lines.append(f"| {name} | {changed} | – | 0 | {why} | | | | | |")
             continue
-        lines.append(f"| {name} | {changed} | 0 | {why} | | | | | |")
+        seeds = set(s.seed_of[r] for r in s.values[at])
+        base = {m: aggregate([v for seed, v in per_seed(baseline, at, m).items() if seed in seeds])
+                for m in SHOWN}   # MC on the ablation's seeds only
+        d = {m: paired_difference(baseline, s, at, m) for m in SHOWN}
+        n = 0 if d["success"] is None else d["success"].n
+        label = frames_label(at) + ("" if at == frames else " (interim)")
+        lines.append(f"| {name} | {changed} | {label} | {n} | {show(base['success'], 1)} | "
+                     f"{show(s.stat(at, 'success'), 1)} | {show(d['success'], 1, signed=True)} | "
+                     f"{show(base['normalized_return'], 3)} | "
+                     f"{show(s.stat(at, 'normalized_return'), 3)} | {show(d['normalized_return'], 3, signed=True)} |")
     return lines
 
 
@@ -207,7 +215,8 @@ def block(table: dict[str, Series], margins: Margins = Margins(), figure_link: s
         lines.append("")
     lines += ["### Ablations", "",
               f"MC with one choice changed (the overrides given), the same seeds, at {frames_label(ABLATION_FRAMES)}; "
-              f"Δ: ablated − MC, paired by seed, mean [95 % seed-bootstrap CI].", ""]
+              "until an ablation gets there, an interim reading at its largest budget that MC has too, labelled "
+              "*interim*. Δ: ablated − MC, paired by seed, mean [95 % seed-bootstrap CI].", ""]
     lines += ablation_lines(table.get("mc"), ablated or {}) + [""]
     lines += ["### Conclusion (computed)", ""] + conclusion(table, margins) + ["", END]
     return "\n".join(lines)
