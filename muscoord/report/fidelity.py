@@ -7,7 +7,8 @@
 The page counts a budget once every published seed of the controller has its full evaluation
 there (a pack's members reach a budget together), so a budget is either whole or absent.
 The ablations live below `<dest>/ablations/<name>/` (the same layout); each is read against MC
-at ABLATION_FRAMES (until then, interim, at the largest budget both have), paired by seed. Torch-free, as the rest of muscoord.report.
+at ABLATION_FRAMES (until then, interim, at the largest budget both have), paired by seed.
+Torch-free, as the rest of muscoord.report.
 """
 
 from __future__ import annotations
