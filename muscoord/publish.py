@@ -26,6 +26,13 @@ from muscoord.policies import POLICY, export_policy
 from muscoord.rundir import CONFIG, RESULTS_AT
 
 
+def evaluated_runs(runs: Path) -> list[Path]:
+    """The run folders below `runs` that publish copies: a config.yaml and a results_at/ (made at
+    the first budget's full evaluation), outside any report folder; sorted."""
+    return [config.parent for config in sorted(runs.rglob(CONFIG))
+            if (config.parent / RESULTS_AT).is_dir() and "report" not in config.parent.relative_to(runs).parts]
+
+
 def publish(runs: str | Path, dest: str | Path) -> list[Path]:
     """Copy every run below `runs` (a folder with config.yaml and results_at/) into `dest` at the
     same relative path: config.yaml, results_at/*.json and *.episodes.csv, and its exported
@@ -35,10 +42,7 @@ def publish(runs: str | Path, dest: str | Path) -> list[Path]:
     if not runs.is_dir():
         raise ConfigError(f"{runs} is not a folder of runs")
     done = []
-    for config in sorted(runs.rglob(CONFIG)):
-        folder = config.parent
-        if not (folder / RESULTS_AT).is_dir() or "report" in folder.relative_to(runs).parts:
-            continue
+    for folder in evaluated_runs(runs):
         target = dest / folder.relative_to(runs)
         shutil.rmtree(target / RESULTS_AT, ignore_errors=True)
         (target / RESULTS_AT).mkdir(parents=True)

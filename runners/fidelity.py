@@ -45,11 +45,11 @@ from omegaconf import OmegaConf
 
 from muscoord.config import ConfigError
 from muscoord.grid import grid_jobs, grid_runs
-from muscoord.publish import publish
+from muscoord.publish import evaluated_runs, publish
 from muscoord.report import fidelity
 from muscoord.report.budgets_at import Margins
 from muscoord.report.budgets_at_figure import frames_label
-from muscoord.rundir import CONFIG, METRICS, RESULTS_AT
+from muscoord.rundir import CONFIG, METRICS
 
 ROOT = Path(__file__).resolve().parent.parent
 PUBLISHED = ROOT / "docs" / "data" / "fidelity"
@@ -225,7 +225,7 @@ def main(argv=None) -> None:
             runs = Path(args.runs).expanduser()
             done = publish(runs, args.to)
             ablated = ablation_runs(runs.resolve())
-            if ablated.is_dir() and any(ablated.rglob(f"{RESULTS_AT}/*.json")):  # one has a budget: started ones do not count
+            if ablated.is_dir() and evaluated_runs(ablated):  # one has a budget: runs only started do not count
                 done += publish(ablated, Path(args.to) / fidelity.ABLATIONS_DIR)
             print(f"{args.to}: {len(done)} runs published (config.yaml, results_at/, policy.pt)")
         else:
