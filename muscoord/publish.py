@@ -1,6 +1,7 @@
 """A run tree's evaluations and policies, published into the repository (runners.fidelity publish).
 
-    publish(runs, dest)        # per run below `runs`: config.yaml, results_at/, policy.pt into dest
+    publish(runs, dest)                  # per run below `runs`: config.yaml, results_at/, policy.pt into dest
+    publish(runs, dest, policies=False)  # config.yaml and results_at/ only (a comparison's numbers)
 
 Copies what a results page is built from and nothing a run needs to go on: per run its
 config.yaml, its full evaluations (results_at/<frames>.json and <frames>.episodes.csv, a few KB
@@ -33,23 +34,39 @@ def evaluated_runs(runs: Path) -> list[Path]:
             if (config.parent / RESULTS_AT).is_dir() and "report" not in config.parent.relative_to(runs).parts]
 
 
-def publish(runs: str | Path, dest: str | Path) -> list[Path]:
+def _budgets(results_at: Path) -> set[int]:
+    """The budgets (frames) of a results_at/ folder's <frames>.json files; empty where it is none."""
+    return {int(f.stem) for f in results_at.glob("*.json") if f.stem.isdigit()} if results_at.is_dir() else set()
+
+
+def publish(runs: str | Path, dest: str | Path, policies: bool = True) -> list[Path]:
     """Copy every run below `runs` (a folder with config.yaml and results_at/) into `dest` at the
-    same relative path: config.yaml, results_at/*.json and *.episodes.csv, and its exported
-    policy (policy.pt: of its latest checkpoint where that is at an evaluated budget, else the one
-    published before is kept). The run folders written."""
+    same relative path: config.yaml, results_at/*.json and *.episodes.csv, and (with `policies`) its
+    exported policy (policy.pt: of its latest checkpoint where that is at an evaluated budget, else
+    the one published before is kept). The run folders written."""
     runs, dest = Path(runs), Path(dest)
     if not runs.is_dir():
         raise ConfigError(f"{runs} is not a folder of runs")
+    folders = evaluated_runs(runs)
+    for folder in folders:  # all checked before any is written
+        lost = sorted(_budgets(dest / folder.relative_to(runs) / RESULTS_AT) - _budgets(folder / RESULTS_AT))
+        if lost:
+            raise ConfigError(f"{dest / folder.relative_to(runs) / RESULTS_AT} holds budgets {lost} that {folder} "
+                              f"has not evaluated (another run's, published before): publishing would delete them; "
+                              f"publish into another folder, or remove those files first if they are to go")
     done = []
-    for folder in evaluated_runs(runs):
+    for folder in folders:
         target = dest / folder.relative_to(runs)
         shutil.rmtree(target / RESULTS_AT, ignore_errors=True)
         (target / RESULTS_AT).mkdir(parents=True)
         for f in sorted((folder / RESULTS_AT).iterdir()):
             if f.suffix in (".json", ".csv") and not f.name.startswith("."):
                 shutil.copyfile(f, target / RESULTS_AT / f.name)
-        budgets = {int(f.stem) for f in (target / RESULTS_AT).glob("*.json") if f.stem.isdigit()}
+        if not policies:
+            shutil.copyfile(folder / CONFIG, target / CONFIG)
+            done.append(target)
+            continue
+        budgets = _budgets(target / RESULTS_AT)
         with tempfile.TemporaryDirectory(dir=target) as fresh:
             frames = export_policy(folder, fresh)
             if frames in budgets or not (target / POLICY).exists():

@@ -103,11 +103,27 @@ def test_publish_keeps_the_policy_of_a_budget_between_budgets(tiny_run, tmp_path
     assert torch.load(member / POLICY, weights_only=True)["frames"] == 200
     (member / POLICY).write_bytes(b"published before")
     copied = runs / "monoped" / "substituted" / "5hz" / "mc" / "seed0" / "results_at"
-    for f in copied.glob("200.*"):                    # the checkpoint now lies past the last budget (100)
-        f.unlink()
+    for f in [*copied.glob("200.*"), *(member / "results_at").glob("200.*")]:  # the checkpoint now lies
+        f.unlink()                                                                # past the last budget (100)
     publish(runs, tmp_path / "p")
     assert (member / POLICY).read_bytes() == b"published before"
     assert sorted(p.name for p in (member / "results_at").iterdir()) == ["100.episodes.csv", "100.json"]
+
+
+def test_publish_refuses_to_delete_budgets_another_run_published(tiny_run, tmp_path):
+    """A run started again (a new machine) has fewer budgets than the one published before: publishing
+    it over the old one would delete the old one's evaluations, so nothing is written and it says so."""
+    root, _ = tiny_run
+    runs = tmp_path / "runs"
+    shutil.copytree(root, runs)
+    publish(runs, tmp_path / "p")
+    member = tmp_path / "p" / "monoped" / "substituted" / "5hz" / "mc" / "seed0"
+    before = {f.name: f.read_bytes() for f in (member / "results_at").iterdir()}
+    for f in (runs / "monoped" / "substituted" / "5hz" / "mc" / "seed0" / "results_at").glob("200.*"):
+        f.unlink()
+    with pytest.raises(ConfigError, match=r"holds budgets \[200\] that .* has not evaluated .* publish into another"):
+        publish(runs, tmp_path / "p")
+    assert {f.name: f.read_bytes() for f in (member / "results_at").iterdir()} == before
 
 
 def test_an_unreadable_exported_policy_is_one_line(tiny_run, tmp_path):
