@@ -5,8 +5,9 @@
     python -m runners.bf16_verdict report                                     # the verdict, from docs/data
 
 `train RUNS` runs experiment=bf16_verdict into RUNS (4 packs of 5 seeds, fp32 and bf16, each
-pack a process at nice 19 with one torch thread: on 2 cores the four share them); the same
-command resumes every pack where it stopped. Only meaningful on a CPU with native bf16
+pack a process at nice 19 with one torch thread, two at a time: fp32's packs, then bf16's; four
+at once on 2 cores did 30 % less work in all); the same command resumes every pack where it
+stopped. Only meaningful on a CPU with native bf16
 (avx512_bf16 or amx_bf16) or CUDA. `publish RUNS [--to DIR]` copies each run's config.yaml and
 full evaluations (results_at/, a few KB each; no policy, no checkpoint) into DIR (default
 docs/data/bf16_verdict). `report [--from DIR] [--success-margin P] [--return-margin R]` prints the
@@ -31,9 +32,9 @@ PUBLISHED = ROOT / "docs" / "data" / "bf16_verdict"
 
 
 def train_command(runs: Path) -> list[str]:
-    """The multirun that trains (or resumes) the verdict into `runs`: four packs side by side."""
+    """The multirun that trains (or resumes) the verdict into `runs`: its four packs, two at a time."""
     return [sys.executable, "-m", "runners.train", "-m", "experiment=bf16_verdict", "hydra/launcher=joblib",
-            "hydra.launcher.n_jobs=4", "algo.num_threads=1", "logger=none", "progress=false",
+            "hydra.launcher.n_jobs=2", "algo.num_threads=1", "logger=none", "progress=false",
             f"hydra.sweep.dir={runs}"]
 
 

@@ -5,8 +5,7 @@
 # and in bf16), 100k frames, full evaluations at 50k and 100k (results_at/): 4 jobs, 20 runs.
 # Only meaningful on a CPU with native bf16 (avx512_bf16 or amx_bf16) or CUDA: elsewhere bf16
 # is emulated and ~10x slower. Each precision has its own folder tree (hydra.sweep.subdir).
-#   nice -n 19 python -m runners.train -m experiment=bf16_verdict hydra/launcher=joblib \
-#       hydra.launcher.n_jobs=4 algo.num_threads=1 logger=none progress=false
+#   python -m runners.bf16_verdict train $HOME/muscoord-runs/bf16_verdict     (nice 19, 2 packs at a time)
 #   python -m runners.grid experiment=bf16_verdict --summary
 #   python -m runners.report outputs/bf16_verdict/fp32     (and .../bf16)
 defaults:
