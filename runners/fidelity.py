@@ -4,13 +4,15 @@
     python -m runners.fidelity status $HOME/muscoord-runs/fidelity    # how far each step of each chain got
     python -m runners.fidelity publish $HOME/muscoord-runs/fidelity   # -> docs/data/fidelity/
     python -m runners.fidelity page                                   # docs/fidelity.md + docs/img/fidelity.png
+    python -m runners.fidelity publish $HOME/muscoord-runs/fidelity2 --name fidelity2   # the second run:
+    python -m runners.fidelity page --name fidelity2                  # docs/data/fidelity2 -> docs/fidelity2.md
 
 `train RUNS [--dry-run]` runs experiment=fidelity into RUNS as two chains of
-`runners.train` at the lowest priority (nice 19), one torch thread each: MC to 1M frames,
-then one ablation of MC; MO and FI300 to 300k, then the other two ablations of MC, then MO and
-FI300 on to 1M (an extension). The ablations (muscoord.report.fidelity.ABLATIONS, their chain
-ABLATION_CHAIN) run 200k frames each into RUNS_ablations/<name>: a sibling, so that no report
-of RUNS mixes them with MC's own runs. It trains or resumes every pack
+`runners.train` at the lowest priority (nice 19), one torch thread each, in PRECISION: MC to 1M
+frames; the ablations `hopper_mass` and `hopper_ctrl_cost`, MO and FI300 to 300k, the ablation
+`long_horizon`, then MO and FI300 on to 1M (an extension). The ablations
+(muscoord.report.fidelity.ABLATIONS) run 200k frames each into RUNS_ablations/<name>: a
+sibling, so that no report of RUNS mixes them with MC's own runs. It trains or resumes every pack
 where it stopped, so the same command goes on after any stop; each chain's output is
 appended to RUNS.<chain>.log. SIGTERM or SIGINT is passed to the trainings (they checkpoint).
 
@@ -19,14 +21,16 @@ frames its partial runs reached and, from the slowest one's metrics.csv, its pac
 5,000 frames and the hours to its next full evaluation and to the step's total, from the
 folders alone (runners.grid's look, nothing run).
 
-`publish RUNS [--to DIR]` copies, per run below RUNS, its config.yaml, its full evaluations
+`publish RUNS [--name NAME] [--to DIR]` copies, per run below RUNS, its config.yaml, its full evaluations
 (results_at/<frames>.json and .episodes.csv) and its exported policy (policy.pt: the actor
 alone, of its latest checkpoint where that is a budget it was evaluated at) into DIR (default
-docs/data/fidelity), at the run's relative path, and RUNS_ablations into DIR/ablations; never a
-checkpoint. `page [--from DIR] [--page FILE] [--figure PNG]` rebuilds the generated block of
-docs/fidelity.md (the paper's row beside ours at every whole budget, every seed, the settled
-flags, the ablations, the computed conclusion) and its figure from DIR alone, so a fresh
-clone rebuilds the page without the run folders. An exported policy scores as a run does:
+docs/data/NAME; NAME is fidelity, the first run, or fidelity2, RUN_NAMES), at the run's
+relative path, and RUNS_ablations into DIR/ablations; never a checkpoint; it refuses to delete
+a budget published before that the run has not evaluated (another run's). `page [--name NAME]
+[--from DIR] [--page FILE] [--figure PNG]` rebuilds the generated block of docs/NAME.md (the
+paper's row beside ours at every whole budget, every seed, the settled flags, the ablations, the
+computed conclusion) and its figure docs/img/NAME.png from DIR alone, so a fresh clone rebuilds
+the page without the run folders. An exported policy scores as a run does:
 `python -m runners.evaluate run=docs/data/fidelity/monoped/substituted/5hz/mc/seed0 out=/tmp/e.json`.
 """
 
@@ -52,10 +56,21 @@ from muscoord.report.budgets_at_figure import frames_label
 from muscoord.rundir import CONFIG, METRICS
 
 ROOT = Path(__file__).resolve().parent.parent
-PUBLISHED = ROOT / "docs" / "data" / "fidelity"
-PAGE = ROOT / "docs" / "fidelity.md"
-FIGURE = ROOT / "docs" / "img" / "fidelity.png"
+NAME = "fidelity"  # the first run's: docs/data/fidelity, docs/fidelity.md, docs/img/fidelity.png
+PUBLISHED = ROOT / "docs" / "data" / NAME
+PAGE = ROOT / "docs" / f"{NAME}.md"
+FIGURE = ROOT / "docs" / "img" / f"{NAME}.png"
+RUN_NAMES = {"fidelity": "the first run (2026-12-23/24, AVX2 EPYC, lost at MC's 834k)",
+             "fidelity2": "the second run (from 2026-12-24, Zen 5 EPYC)"}
 PACE_WINDOW = 5000  # frames: status reads a step's pace over its runs' last this many
+
+
+def published_name(name: str) -> str:
+    """`name` where it is one of RUN_NAMES (a published run: its folder, page and figure), else ConfigError."""
+    if name not in RUN_NAMES:
+        raise ConfigError(f"--name {name!r} is no published run; allowed: "
+                         + ", ".join(f"{k} ({v})" for k, v in RUN_NAMES.items()))
+    return name
 
 
 def ablation_runs(runs: Path) -> Path:
@@ -64,29 +79,31 @@ def ablation_runs(runs: Path) -> Path:
     return runs.parent / f"{runs.name}_ablations"
 
 
-# which chain runs each ablation after its required work, in this order: the MC chain once MC has
-# its 1M, the other once MO and FI300 have their 300k (each chain then holds about 20 h on the
-# 2-core EPYC VM); long_horizon first, as the measured objective points at it (docs/fidelity.md)
-ABLATION_CHAIN = {"long_horizon": "mo_fi300", "hopper_mass": "mo_fi300", "hopper_ctrl_cost": "mc"}
+# The plan of the second run (2026-12-24, after the first run's folders were lost with its machine at
+# MC's 834k; docs/fidelity.md): the open work first. On one core MC to 1M; on the other the two
+# ablations not yet measured, then MO and FI300 to 300k (the first run's 300k is published), then
+# long_horizon again (the first run measured it at 200k), then MO and FI300 on to 1M.
+ABLATIONS_FIRST = ("hopper_mass", "hopper_ctrl_cost")   # before MO and FI300's 300k
+ABLATIONS_LATER = ("long_horizon",)                     # after it
+# The precision every chain trains in (algo.precision), set by the bf16 learning verdict
+# (docs/training.md, The bf16 learning verdict): a run keeps it on any machine (precision.json).
+PRECISION = "fp32"
 
 
 def chains(runs: Path) -> dict[str, list[list[str]]]:
     """{chain name: its runners.train commands, run one after another}: the fidelity run's plan.
-    Each chain does its share of the issue's required work first (MC to 1M; MO and FI300 to 300k),
-    then its ablations (ABLATION_CHAIN, about 3.7 core-hours each); the second chain then takes
-    MO and FI300 on to 1M."""
+    "mc": MC to 1M. "mo_fi300": ABLATIONS_FIRST (200k each, about 3.5 core-hours each in fp32 on
+    the Zen 5 EPYC), MO and FI300 to 300k, ABLATIONS_LATER, MO and FI300 on to 1M (an extension)."""
     train = [sys.executable, "-m", "runners.train", "-m", "experiment=fidelity"]
-    common = ["logger=none", "progress=false", "algo.num_threads=1"]
+    common = ["logger=none", "progress=false", "algo.num_threads=1", f"algo.precision={PRECISION}"]
     ablations = {name: train + ["controller=mc", f"total_frames={fidelity.ABLATION_FRAMES}", *overrides] + common
                  + [f"hydra.sweep.dir={ablation_runs(runs) / name}"]
                  for name, (overrides, _) in fidelity.ABLATIONS.items()}
     common = common + [f"hydra.sweep.dir={runs}"]
-
-    def of(chain: str) -> list[list[str]]:
-        return [ablations[name] for name, runs_in in ABLATION_CHAIN.items() if runs_in == chain]
-    return {"mc": [train + ["controller=mc"] + common, *of("mc")],
-            "mo_fi300": [train + ["controller=mo,fi300", "total_frames=300000"] + common,
-                         *of("mo_fi300"),
+    return {"mc": [train + ["controller=mc"] + common],
+            "mo_fi300": [*(ablations[name] for name in ABLATIONS_FIRST),
+                         train + ["controller=mo,fi300", "total_frames=300000"] + common,
+                         *(ablations[name] for name in ABLATIONS_LATER),
                          train + ["controller=mo,fi300"] + common]}
 
 
@@ -198,16 +215,25 @@ def main(argv=None) -> None:
     sta.add_argument("runs", help="the sweep folder the run trains into")
     pub = sub.add_parser("publish", help="copy the run's evaluations and exported policies into the repository")
     pub.add_argument("runs", help="the fidelity sweep folder (hydra.sweep.dir of experiment=fidelity)")
-    pub.add_argument("--to", default=str(PUBLISHED), help="published folder (default docs/data/fidelity)")
+    pub.add_argument("--name", default=NAME, help=f"the run's name: --to's default docs/data/NAME (default {NAME})")
+    pub.add_argument("--to", default=None, help="published folder (default docs/data/NAME)")
     page = sub.add_parser("page", help="rebuild docs/fidelity.md's generated block and its figure")
-    page.add_argument("--from", dest="source", default=str(PUBLISHED), help="published folder")
-    page.add_argument("--page", default=str(PAGE), help="the page (default docs/fidelity.md)")
-    page.add_argument("--figure", default=str(FIGURE), help="the figure (default docs/img/fidelity.png)")
+    page.add_argument("--name", default=NAME, help=f"the run's name: the defaults below (default {NAME})")
+    page.add_argument("--from", dest="source", default=None, help="published folder (default docs/data/NAME)")
+    page.add_argument("--page", default=None, help="the page (default docs/NAME.md)")
+    page.add_argument("--figure", default=None, help="the figure (default docs/img/NAME.png)")
     defaults = Margins()
     page.add_argument("--margin-success", type=float, default=defaults.success, metavar="POINTS")
     page.add_argument("--margin-return", type=float, default=defaults.normalized_return, metavar="X")
     args = parser.parse_args(argv)
     try:
+        if args.command in ("publish", "page"):
+            name = published_name(args.name)
+            defaults = {"to": ROOT / "docs" / "data" / name, "source": ROOT / "docs" / "data" / name,
+                        "page": ROOT / "docs" / f"{name}.md", "figure": ROOT / "docs" / "img" / f"{name}.png"}
+            for key, value in defaults.items():
+                if getattr(args, key, "absent") is None:
+                    setattr(args, key, str(value))
         if args.command == "train":
             runs = Path(args.runs).expanduser().resolve()
             if args.dry_run:

@@ -248,21 +248,24 @@ def test_an_ablation_short_of_its_budget_is_read_at_its_largest_shared_budget_la
     assert fidelity.ablation_budget(table["mc"], fidelity.read_ablations(published)["long_horizon"]) == 100_000
 
 
-def test_train_plans_each_ablation_once_after_its_chains_required_work_and_outside_the_sweep(tmp_path, capsys):
+def test_train_plans_the_open_work_first_each_ablation_once_and_outside_the_sweep(tmp_path, capsys):
     runs = tmp_path / "fidelity"
     runner.main(["train", str(runs), "--dry-run"])
     lines = capsys.readouterr().out.splitlines()
     first = [line for line in lines if line.startswith("mc: ")]
     second = [line for line in lines if line.startswith("mo_fi300: ")]
-    assert "controller=mc " in first[0] and "total_frames" not in first[0]          # MC to 1M first
-    assert "controller=mo,fi300 total_frames=300000" in second[0] and "total_frames" not in second[-1]
-    assert set(runner.ABLATION_CHAIN) == set(fidelity.ABLATIONS)                       # every ablation has its chain
-    planned = first[1:] + second[1:-1]
+    assert len(first) == 1 and "controller=mc " in first[0] and "total_frames" not in first[0]  # MC to 1M, alone
+    assert all(f"algo.precision={runner.PRECISION} " in line for line in lines)                 # one precision
+    assert set(runner.ABLATIONS_FIRST + runner.ABLATIONS_LATER) == set(fidelity.ABLATIONS)       # each ablation once
+    n = len(runner.ABLATIONS_FIRST)
+    assert "task.density=1000" in second[0]                                                     # hopper_mass first
+    assert "controller=mo,fi300 total_frames=300000" in second[n]                               # then MO and FI300 to 300k
+    assert "controller=mo,fi300" in second[-1] and "total_frames" not in second[-1]             # last: on to 1M
+    planned = second[:n] + second[n + 1:-1]
     assert len(planned) == len(fidelity.ABLATIONS) == 3
-    assert "algo.c_nu=0.1" in second[1]                                                # long_horizon first
     for name, (overrides, _) in fidelity.ABLATIONS.items():
         mine = [line for line in planned if line.endswith(f"hydra.sweep.dir={tmp_path / 'fidelity_ablations' / name}")]
-        assert len(mine) == 1 and mine[0].startswith(f"{runner.ABLATION_CHAIN[name]}: ")
+        assert len(mine) == 1
         assert "controller=mc total_frames=200000 " + " ".join(overrides) in mine[0]
 
 
@@ -273,10 +276,20 @@ def test_status_counts_each_step_of_each_chain_from_its_folders(tmp_path, capsys
     (seed0 / "metrics.csv").write_text("frames,episodes\n500,1\n1234,2\n")
     runner.main(["status", str(runs)])
     lines = capsys.readouterr().out.splitlines()
-    assert [line.split(":")[0] for line in lines] == ["mc 1/2", "mc 2/2"] + [f"mo_fi300 {i}/4" for i in range(1, 5)]
-    assert lines[0] == f"mc 1/2: controller=mc hydra.sweep.dir={runs}: 5 runs: 0 done, 1 partial (at 1,234 frames), 4 pending"
-    assert lines[4].endswith(f"hopper_mass: 5 runs: 0 done, 0 partial, 5 pending") and "task.density=1000" in lines[4]
-    assert lines[5].endswith(": 10 runs: 0 done, 0 partial, 10 pending")
+    assert [line.split(":")[0] for line in lines] == ["mc 1/1"] + [f"mo_fi300 {i}/5" for i in range(1, 6)]
+    assert lines[0] == (f"mc 1/1: controller=mc algo.precision={runner.PRECISION} hydra.sweep.dir={runs}: 5 runs: "
+                        f"0 done, 1 partial (at 1,234 frames), 4 pending")
+    assert lines[1].endswith("hopper_mass: 5 runs: 0 done, 0 partial, 5 pending") and "task.density=1000" in lines[1]
+    assert lines[3].endswith(": 10 runs: 0 done, 0 partial, 10 pending")
+
+
+def test_an_unknown_run_name_is_one_line_naming_the_known_ones(capsys):
+    with pytest.raises(SystemExit) as e:
+        runner.main(["page", "--name", "fidelity3"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--name 'fidelity3' is no published run; allowed: fidelity (" in err
+    assert "fidelity2 (" in err
 
 
 def test_status_read_by_a_reader_that_stops_early_ends_quietly(tmp_path):
@@ -312,14 +325,16 @@ def test_page_refuses_a_page_without_its_block(published, tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "has no generated block" in err
 
 
-def test_the_committed_page_matches_the_committed_files(tmp_path):
-    """docs/fidelity.md's generated block is what `runners.fidelity page` makes of docs/data/fidelity."""
-    if not runner.PUBLISHED.is_dir():
-        pytest.skip("nothing published yet")
-    page = tmp_path / "fidelity.md"
-    shutil.copyfile(runner.PAGE, page)
-    runner.main(["page", "--page", str(page), "--figure", str(tmp_path / "img" / "fidelity.png")])
-    assert page.read_text() == runner.PAGE.read_text()
+@pytest.mark.parametrize("name", sorted(runner.RUN_NAMES))
+def test_the_committed_page_matches_the_committed_files(tmp_path, name):
+    """docs/<name>.md's generated block is what `runners.fidelity page --name <name>` makes of docs/data/<name>."""
+    if not (ROOT / "docs" / "data" / name).is_dir():
+        pytest.skip(f"nothing of {name} published yet")
+    committed = ROOT / "docs" / f"{name}.md"
+    page = tmp_path / f"{name}.md"
+    shutil.copyfile(committed, page)
+    runner.main(["page", "--name", name, "--page", str(page), "--figure", str(tmp_path / "img" / f"{name}.png")])
+    assert page.read_text() == committed.read_text()
 
 
 def test_experiment_fidelity_composes_and_passes_the_sweep_check():
