@@ -15,6 +15,7 @@ nav:
   - Training: training.md
   - Experiments: experiments.md
   - Fidelity, the headline row: fidelity.md
+  - Fidelity, second run: fidelity2.md
   - Gymnasium and stable-baselines3: gym-sb3.md
   - Configuration: configuration.md
   - Python API: api.md
