@@ -7,9 +7,9 @@
     choose_precision(p, device) # (the precision algo.precision=p trains in, why)
 
 algo.precision=auto picks bf16 only where the bf16 learning verdict
-(`BF16_VERDICT`; docs/training.md, Precision) found that bf16 learns alike fp32, and there only where `bf16_fast`; anywhere
-else fp32. The verdict has not been run (it needs a CPU with native bf16), so today auto is
-fp32 everywhere. A run keeps the precision it started with (muscoord.learners.precision).
+(`BF16_VERDICT`; docs/training.md, The bf16 learning verdict) found that bf16 learns alike
+fp32, and there only where `bf16_fast`; anywhere else fp32. A run keeps the precision it
+started with (muscoord.learners.precision).
 
 Without native bf16 (neither avx512_bf16 nor amx_bf16) a CPU emulates bf16 matmuls, many
 times slower than fp32: the training run says so (`bf16_warning`, learners.packed), and the
@@ -27,13 +27,15 @@ NATIVE_BF16_FLAGS = ("avx512_bf16", "amx_bf16")  # either: bf16 matmuls in hardw
 FLAGS = ("avx512f", *NATIVE_BF16_FLAGS)
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
 
-# The bf16 learning verdict (10 paired seeds, MC at 5 Hz substituted, 100k
-# frames, bf16 against fp32 on a CPU with native bf16), the one switch of algo.precision=auto:
-#   None       not yet run: auto picks fp32 everywhere (today: no CPU with native bf16 was at hand)
-#   "alike"    bf16 learns as fp32 does: auto picks bf16 where `bf16_fast`, else fp32
-#   "differs"  bf16 learns otherwise: auto picks fp32 everywhere
-BF16_VERDICT: str | None = None
-VERDICTS = (None, "alike", "differs")
+# The bf16 learning verdict (10 paired seeds, MC at 5 Hz substituted, 100k frames, bf16 against
+# fp32 on a CPU with native bf16: experiment=bf16_verdict, muscoord.report.bf16_verdict), the one
+# switch of algo.precision=auto:
+#   None         not yet run: auto picks fp32 everywhere
+#   "alike"      bf16 learns as fp32 does: auto picks bf16 where `bf16_fast`, else fp32
+#   "differs"    bf16 learns otherwise: auto picks fp32 everywhere
+#   "undecided"  run, but its CIs were too wide to tell either way: auto picks fp32 everywhere
+BF16_VERDICT: str | None = "undecided"  # 2026-12-24, Zen 5 EPYC: docs/training.md
+VERDICTS = (None, "alike", "differs", "undecided")
 FAST_BF16 = 2.0  # a CPU's bf16 is native and fast where its bf16 matmul measures at least this x its fp32 one
 PROBE_SECONDS = 0.3  # of each precision's matmul in auto's probe (both, with warm-ups: under a second)
 _PROBE: dict = {}  # the probe's measurement, once per process: {"fp32": GFLOP/s, "bf16": GFLOP/s}
@@ -123,12 +125,16 @@ def choose_precision(precision: str, device) -> tuple[str, str]:
         return precision, f"algo.precision={precision}, as configured"
     verdict = BF16_VERDICT
     if verdict not in VERDICTS:
-        raise ValueError(f"muscoord.hardware.BF16_VERDICT={verdict!r}; allowed: None, 'alike', 'differs'")
+        raise ValueError(f"muscoord.hardware.BF16_VERDICT={verdict!r}; allowed: "
+                         + ", ".join(repr(v) for v in VERDICTS))
     if verdict is None:
         return "fp32", ("algo.precision=auto: the bf16 learning verdict is not yet run (muscoord.hardware."
                         "BF16_VERDICT), so auto picks fp32 everywhere -> fp32")
     if verdict == "differs":
         return "fp32", "algo.precision=auto: the bf16 learning verdict found bf16 learns unlike fp32 -> fp32"
+    if verdict == "undecided":
+        return "fp32", ("algo.precision=auto: the bf16 learning verdict could not tell bf16 from fp32 within its "
+                        "margins (docs/training.md, The bf16 learning verdict) -> fp32")
     fast, why = bf16_fast(device)
     chosen = "bf16" if fast else "fp32"
     return chosen, f"algo.precision=auto: bf16 learns alike fp32 (the verdict), and {why} -> {chosen}"

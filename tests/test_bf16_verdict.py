@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from muscoord import hardware
 from muscoord.publish import publish
 from muscoord.report import bf16_verdict as bv
 from runners import bf16_verdict as runner
@@ -116,3 +117,14 @@ def test_the_experiment_is_four_packs_of_five_paired_seeds():
         assert {f"/tmp/v/{p}/{CELL}/seed{s}" for s in range(10)} <= folders
     assert {r.total_frames for r in runs} == {100000}
     assert "hydra.sweep.dir=/x" in runner.train_command(Path("/x"))
+
+
+def test_the_docs_show_what_the_committed_files_read(capsys):
+    """docs/training.md's verdict tables are what `runners.bf16_verdict report` makes of docs/data/bf16_verdict."""
+    if not runner.PUBLISHED.is_dir():
+        pytest.skip("the verdict is not published")
+    runner.main(["report"])
+    out = capsys.readouterr().out.strip()
+    assert out in (runner.ROOT / "docs" / "training.md").read_text()
+    verdict = out.rsplit("**Verdict at ", 1)[1].split(": ", 1)[1].split(".**")[0]
+    assert hardware.BF16_VERDICT == verdict   # auto follows the committed verdict

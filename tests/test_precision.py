@@ -118,11 +118,12 @@ def test_auto_on_cuda_picks_bf16_where_the_device_supports_it(monkeypatch, cuda_
 
 
 @pytest.mark.parametrize("verdict,said", [(None, "the bf16 learning verdict is not yet run"),
-                                          ("differs", "the bf16 learning verdict found bf16 learns unlike fp32")])
+                                          ("differs", "the bf16 learning verdict found bf16 learns unlike fp32"),
+                                          ("undecided", "the bf16 learning verdict could not tell bf16 from fp32")])
 def test_auto_is_fp32_everywhere_until_the_verdict_says_alike(monkeypatch, verdict, said):
-    """The verdict not run (today's BF16_VERDICT) or against bf16: fp32 on every machine,
+    """The verdict not run, against bf16 or undecided (today's BF16_VERDICT): fp32 on every machine,
     fast bf16 or not, and no probe spent on it."""
-    assert hardware.BF16_VERDICT is None  # the verdict has not been run (issue 28 item 2)
+    assert hardware.BF16_VERDICT == "undecided"  # run on 2026-12-24: its CIs too wide to tell (docs/training.md)
     monkeypatch.setattr(hardware, "BF16_VERDICT", verdict)
     for info, fp32, bf16, _ in MACHINES:
         measured = fake_machine(monkeypatch, info, fp32, bf16)
@@ -132,7 +133,7 @@ def test_auto_is_fp32_everywhere_until_the_verdict_says_alike(monkeypatch, verdi
             assert why.endswith("-> fp32")
         assert measured == []
     monkeypatch.setattr(hardware, "BF16_VERDICT", "maybe")
-    with pytest.raises(ValueError, match="BF16_VERDICT='maybe'; allowed: None, 'alike', 'differs'"):
+    with pytest.raises(ValueError, match="BF16_VERDICT='maybe'; allowed: None, 'alike', 'differs', 'undecided'"):
         hardware.choose_precision("auto", "cpu")
 
 

@@ -15,8 +15,9 @@ gamma: ${discount:${algo.c_nu},${freq}}   # derived; never typed by hand
 # compile_mode, cudagraphs) belong to the bench's reference (muscoord/bench/torchrl_sac.py) and are refused here.
 num_threads: null           # torch intra-op threads; null: runners.train divides the cores among parallel
                             # jobs (joblib n_jobs, submitit cpus_per_task); 1 is robust on busy 2-core machines
-precision: fp32             # fp32 | bf16 | auto (fp32 until the bf16 verdict is run, muscoord.hardware.BF16_VERDICT; then bf16 on CUDA
-                            # or a CPU whose bf16 matmul measures >= 2x fp32): the packed learner's matmuls under autocast in
+precision: fp32             # fp32 | bf16 | auto (fp32 unless the bf16 verdict, muscoord.hardware.BF16_VERDICT, is "alike", and then
+                            # bf16 on CUDA or a CPU whose bf16 matmul measures >= 2x fp32; today "undecided", so fp32
+                            # everywhere, docs/training.md): the packed learner's matmuls under autocast in
                             # bfloat16 (weights, Adam state and losses stay fp32); muscoord/packed_sac.py. A run keeps the
                             # precision it started with (precision.json in its folder)
 cuda_graphs: true           # device=cuda: the packed update on static buffers, replayed as one CUDA graph after 3
