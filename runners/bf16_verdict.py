@@ -60,8 +60,8 @@ def main(argv=None) -> None:
     pub.add_argument("--to", default=str(PUBLISHED), help=f"default {PUBLISHED.relative_to(ROOT)}")
     rep = sub.add_parser("report", help="the paired comparison and the verdict, as markdown")
     rep.add_argument("--from", dest="source", default=str(PUBLISHED), help="the folder with fp32/ and bf16/")
-    rep.add_argument("--success-margin", type=float, default=bf16_verdict.Margins.success, help="points")
-    rep.add_argument("--return-margin", type=float, default=bf16_verdict.Margins.normalized_return)
+    rep.add_argument("--success-margin", type=float, default=bf16_verdict.MARGINS.success, help="points")
+    rep.add_argument("--return-margin", type=float, default=bf16_verdict.MARGINS.normalized_return)
     args = parser.parse_args(argv)
     try:
         if args.command == "train":

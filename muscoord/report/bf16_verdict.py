@@ -10,7 +10,7 @@ at 50k and 100k; conf/experiment/bf16_verdict.yaml). Per metric (deterministic s
 percentage points, normalized return) the mean of bf16 - fp32 over the seeds that have both,
 with its 95 % seed-bootstrap CI (budgets_at's `Change`). At the largest budget the verdict is:
 
-    ALIKE      every metric's CI lies inside ±margin (Margins: 10 points, 0.05 by default):
+    ALIKE      every metric's CI lies inside ±margin (MARGINS: 10 points, 0.05 by default):
                any difference larger than the margin is ruled out
     DIFFERS    a metric's CI excludes 0 and is not inside its margin: a difference is measured
     UNDECIDED  otherwise: the CI holds 0 but is wider than the margin (too few seeds to tell)
@@ -22,37 +22,21 @@ from __future__ import annotations
 
 import json
 import re
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from muscoord.report.budgets_at import METRICS, Change, _mean_ci
+from muscoord.report.budgets_at import (DIGITS, FALLING, NA, RISING, SETTLED, SHOWN, UNKNOWN, Change, Margins, _mean_ci,
+                                       _values, change_flag)
 from muscoord.rundir import RESULTS_AT
 
 ALIKE, DIFFERS, UNDECIDED = "alike", "differs", "undecided"
 PRECISIONS = ("fp32", "bf16")
-SHOWN = ("success", "normalized_return")
-DIGITS = {"success": 1, "normalized_return": 3}
 NAMES = {"success": "success (%)", "normalized_return": "normalized return"}
 SEED_FOLDER = re.compile(r"seed(\d+)$")
 
 
-@dataclass(frozen=True)
-class Margins:
-    """How large a difference bf16 - fp32 counts as none: success in points, normalized return in its units."""
-
-    success: float = 10.0
-    normalized_return: float = 0.05
-
-    def __post_init__(self):
-        for name in SHOWN:
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and value > 0 and np.isfinite(value)):
-                raise ValueError(f"the bf16 verdict's margin for {name} must be a positive number, got {value!r}")
-
-    def of(self, metric: str) -> float:
-        return float(getattr(self, metric))
+MARGINS = Margins(success=10.0, normalized_return=0.05)  # the verdict's: a difference this small counts as none
 
 
 def load(tree: str | Path) -> dict[int, dict[int, dict[str, float]]]:
@@ -69,9 +53,8 @@ def load(tree: str | Path) -> dict[int, dict[int, dict[str, float]]]:
         if seen.setdefault(seed, folder) != folder:
             raise ValueError(f"seed {seed} appears twice below {tree} ({seen[seed]} and {folder}): "
                              f"give one precision's tree of one cell")
-        data = json.loads(results.read_text())
-        out.setdefault(seed, {})[int(results.stem)] = {
-            m: scale * float(data[key]) for m, (key, scale) in METRICS.items() if data.get(key) is not None}
+        values = _values(json.loads(results.read_text()))
+        out.setdefault(seed, {})[int(results.stem)] = {m: v for m, v in values.items() if v is not None}
     return out
 
 
@@ -96,18 +79,17 @@ def compare(fp32: dict, bf16: dict, frames: int) -> dict[str, Change | None]:
     return out
 
 
+# a metric's verdict from the settled test's flag of its difference (budgets_at.change_flag): inside ±margin
+# is alike, a CI above or below 0 is a measured difference, anything else is undecided
+FROM_FLAG = {SETTLED: ALIKE, RISING: DIFFERS, FALLING: DIFFERS, UNKNOWN: UNDECIDED, NA: UNDECIDED}
+
+
 def metric_verdict(c: Change | None, margin: float) -> str:
     """One metric's verdict from its paired difference (module docstring)."""
-    if c is None or c.low is None:
-        return UNDECIDED
-    if -margin <= c.low and c.high <= margin:
-        return ALIKE
-    if c.low > 0.0 or c.high < 0.0:
-        return DIFFERS
-    return UNDECIDED
+    return FROM_FLAG[change_flag(c, margin)]
 
 
-def verdict(changes: dict[str, Change | None], margins: Margins = Margins()) -> str:
+def verdict(changes: dict[str, Change | None], margins: Margins = MARGINS) -> str:
     """ALIKE when every metric is, DIFFERS when any metric is, else UNDECIDED."""
     each = [metric_verdict(changes.get(m), margins.of(m)) for m in SHOWN]
     if DIFFERS in each:
@@ -126,7 +108,7 @@ def _change(c: Change | None, digits: int) -> str:
     return f"{_f(c.value, digits, True)}{ci}"
 
 
-def markdown(fp32: dict, bf16: dict, margins: Margins = Margins()) -> str:
+def markdown(fp32: dict, bf16: dict, margins: Margins = MARGINS) -> str:
     """The verdict: per budget and metric both precisions' means and the paired difference with its
     CI; each seed's values; the verdict at the largest budget, with its definition."""
     at = budgets(fp32, bf16)

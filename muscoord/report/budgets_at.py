@@ -158,7 +158,7 @@ class Margins:
         for name in SHOWN:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value > 0 and np.isfinite(value)):
-                raise ValueError(f"the settled margin for {name} must be a positive number, got {value!r}")
+                raise ValueError(f"the margin for {name} must be a positive number, got {value!r}")
 
     def of(self, metric: str) -> float:
         return float(getattr(self, metric))
