@@ -14,6 +14,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from muscoord.config import CONF_DIR, ConfigError
+from muscoord.evaluation import eval_seeds
 from muscoord.policies import POLICY, load_policy
 from muscoord.publish import publish
 from muscoord.report import fidelity
@@ -88,6 +89,34 @@ def test_evaluate_scores_an_exported_policy_as_its_run(tiny_run, tmp_path, capsy
     assert here["trained_frames"] == there["trained_frames"] == 200
     for key in ("success_rate", "normalized_return_mean", "forward_speed_mean", "eval_seed"):
         assert here[key] == there[key], key
+
+
+def test_evaluate_on_the_runs_final_terrains_gives_its_budget_evaluation_again(tmp_path, monkeypatch):
+    """seed=<final seed> episodes=<final_episodes>: runners.evaluate computes the run's own full
+    evaluation at its last budget, the deterministic and the stochastic one, to the last digit
+    (sampled actions from the run's seed; before, from whatever torch's generator held), on the
+    run's torch threads (algo.num_threads=1 here, with 3 set before), and restores the threads."""
+    run = train_tiny_run(tmp_path / "run", ["obs=substituted", "eval.episodes=2", "eval.final_episodes=2",
+                                            "eval.final_stochastic=true", "algo.num_threads=1", "seed=2"])
+    before = torch.get_num_threads()
+    torch.set_num_threads(3)
+    torch.manual_seed(12345)  # whatever the generator holds must not matter
+    budget = json.loads((run / "results_at" / "200.json").read_text())
+    final = str(eval_seeds(2, 1_000_000).final)
+    threads = []
+    real = evaluate.evaluate
+    monkeypatch.setattr(evaluate, "evaluate", lambda *a, **k: threads.append(torch.get_num_threads()) or real(*a, **k))
+    try:
+        same = evaluate.main([f"run={run}", f"seed={final}", "episodes=2", f"out={tmp_path / 'd.json'}"])
+        sampled = evaluate.main([f"run={run}", f"seed={final}", "episodes=2", "stochastic=true",
+                                 f"out={tmp_path / 's.json'}"])
+        assert threads == [1, 1] and torch.get_num_threads() == 3
+    finally:
+        torch.set_num_threads(before)
+    for key in ("success_rate", "normalized_return_mean", "normalized_return_std", "forward_speed_mean"):
+        assert same[key] == budget[key], key
+        assert sampled[key] == budget[f"stochastic_{key}"], key
+    assert sampled["normalized_return_mean"] != same["normalized_return_mean"]  # the sampled policy did run
 
 
 def test_publish_keeps_the_policy_of_a_budget_between_budgets(tiny_run, tmp_path):
