@@ -6,6 +6,7 @@
     python -m runners.fidelity page                                   # docs/fidelity.md + docs/img/fidelity.png
     python -m runners.fidelity publish $HOME/muscoord-runs/fidelity2 --name fidelity2   # the second run:
     python -m runners.fidelity page --name fidelity2                  # docs/data/fidelity2 -> docs/fidelity2.md
+    python -m runners.fidelity replay --name fidelity2                # does it repeat the first run? exit 0 / 1
 
 `train RUNS [--dry-run]` runs experiment=fidelity into RUNS as two chains of
 `runners.train` at the lowest priority (nice 19), one torch thread each, in PRECISION: MC to 1M
@@ -27,10 +28,13 @@ alone, of its latest checkpoint where that is a budget it was evaluated at) into
 docs/data/NAME; NAME is fidelity, the first run, or fidelity2, RUN_NAMES), at the run's
 relative path, and RUNS_ablations into DIR/ablations; never a checkpoint; it refuses to delete
 a budget published before that the run has not evaluated (another run's). `page [--name NAME]
-[--from DIR] [--page FILE] [--figure PNG]` rebuilds the generated block of docs/NAME.md (the
+[--from DIR] [--page FILE] [--figure PNG] [--against DIR]` rebuilds the generated block of docs/NAME.md (the
 paper's row beside ours at every whole budget, every seed, the settled flags, the ablations, the
 computed conclusion) and its figure docs/img/NAME.png from DIR alone, so a fresh clone rebuilds
-the page without the run folders. An exported policy scores as a run does:
+the page without the run folders; for a run that repeats another (REPLAYS: fidelity2 the first run)
+the page also carries the replay table. `replay [--name NAME] [--from DIR] [--against DIR]` prints
+that table (muscoord.report.replay: every budget both published, deterministic and stochastic rows
+compared episode by episode) and exits 1 where a deterministic row differs. An exported policy scores as a run does:
 `python -m runners.evaluate run=docs/data/fidelity/monoped/substituted/5hz/mc/seed0 out=/tmp/e.json`.
 """
 
@@ -50,7 +54,7 @@ from omegaconf import OmegaConf
 from muscoord.config import ConfigError
 from muscoord.grid import grid_jobs, grid_runs
 from muscoord.publish import evaluated_runs, publish
-from muscoord.report import fidelity
+from muscoord.report import fidelity, replay
 from muscoord.report.budgets_at import Margins
 from muscoord.report.budgets_at_figure import frames_label
 from muscoord.rundir import CONFIG, METRICS
@@ -62,7 +66,22 @@ PAGE = ROOT / "docs" / f"{NAME}.md"
 FIGURE = ROOT / "docs" / "img" / f"{NAME}.png"
 RUN_NAMES = {"fidelity": "the first run (2026-12-23/24, AVX2 EPYC, lost at MC's 834k)",
              "fidelity2": "the second run (from 2026-12-24, Zen 5 EPYC)"}
+REPLAYS = {"fidelity2": "fidelity"}   # run -> the run it repeats number for number (same seeds, fp32)
 PACE_WINDOW = 5000  # frames: status reads a step's pace over its runs' last this many
+
+
+def short_name(name: str) -> str:
+    """'the first run' of RUN_NAMES' 'the first run (2026-12-23/24, ...)'; a folder's own name otherwise."""
+    return RUN_NAMES[name].split(" (")[0] if name in RUN_NAMES else name
+
+
+def replayed(source: str | Path, against: str | Path | None) -> tuple[str, list[str]] | None:
+    """(the other run's short name, replay.lines) of `source` against the published run `against`, or
+    None without one."""
+    if against is None:
+        return None
+    other = short_name(Path(against).name)
+    return other, replay.lines(replay.compare(against, source), other)
 
 
 def published_name(name: str) -> str:
@@ -222,17 +241,26 @@ def main(argv=None) -> None:
     page.add_argument("--from", dest="source", default=None, help="published folder (default docs/data/NAME)")
     page.add_argument("--page", default=None, help="the page (default docs/NAME.md)")
     page.add_argument("--figure", default=None, help="the figure (default docs/img/NAME.png)")
+    page.add_argument("--against", default=None, help="the published run this one repeats, compared episode by "
+                      "episode on the page (default docs/data/<the run NAME repeats>, where it repeats one: "
+                      + ", ".join(f"{k} repeats {v}" for k, v in REPLAYS.items()) + ")")
+    rep = sub.add_parser("replay", help="does the run replay the one it repeats? every shared budget, episode by "
+                         "episode; exit 1 where a deterministic row differs")
+    rep.add_argument("--name", default="fidelity2", help="the run's name (default fidelity2)")
+    rep.add_argument("--from", dest="source", default=None, help="its published folder (default docs/data/NAME)")
+    rep.add_argument("--against", default=None, help="the other's (default docs/data/<the run NAME repeats>)")
     defaults = Margins()
     page.add_argument("--margin-success", type=float, default=defaults.success, metavar="POINTS")
     page.add_argument("--margin-return", type=float, default=defaults.normalized_return, metavar="X")
     args = parser.parse_args(argv)
     try:
-        if args.command in ("publish", "page"):
+        if args.command in ("publish", "page", "replay"):
             name = published_name(args.name)
             defaults = {"to": ROOT / "docs" / "data" / name, "source": ROOT / "docs" / "data" / name,
-                        "page": ROOT / "docs" / f"{name}.md", "figure": ROOT / "docs" / "img" / f"{name}.png"}
+                        "page": ROOT / "docs" / f"{name}.md", "figure": ROOT / "docs" / "img" / f"{name}.png",
+                        "against": ROOT / "docs" / "data" / REPLAYS[name] if name in REPLAYS else None}
             for key, value in defaults.items():
-                if getattr(args, key, "absent") is None:
+                if getattr(args, key, "absent") is None and value is not None:
                     setattr(args, key, str(value))
         if args.command == "train":
             runs = Path(args.runs).expanduser().resolve()
@@ -254,11 +282,18 @@ def main(argv=None) -> None:
             if ablated.is_dir() and evaluated_runs(ablated):  # one has a budget: runs only started do not count
                 done += publish(ablated, Path(args.to) / fidelity.ABLATIONS_DIR)
             print(f"{args.to}: {len(done)} runs published (config.yaml, results_at/, policy.pt)")
+        elif args.command == "replay":
+            if args.against is None:
+                raise ConfigError(f"--name {args.name} repeats no run: give --against DIR, a published folder")
+            found = replay.compare(args.against, args.source)
+            print("\n".join(replay.lines(found, short_name(Path(args.against).name))))
+            sys.exit(0 if found and all(r.replays for r in found) else 1)
         else:
             margins = Margins(args.margin_success, args.margin_return)
             table = fidelity.read(args.source)
             fidelity.write_page(table, Path(args.page), Path(args.figure), margins,
-                                ablated=fidelity.read_ablations(args.source))
+                                ablated=fidelity.read_ablations(args.source),
+                                replayed=replayed(args.source, args.against))
             budgets = ", ".join(f"{fidelity.grid.label(t)} {len(s.budgets)} budget{'s' * (len(s.budgets) != 1)}"
                                 for t, s in table.items())
             print(f"{args.page}, {args.figure}: {budgets}")

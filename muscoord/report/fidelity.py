@@ -158,9 +158,10 @@ def _label(tag: str) -> str:
 
 
 def block(table: dict[str, Series], margins: Margins = Margins(), figure_link: str = "img/fidelity.png",
-          ablated: dict[str, Series] | None = None) -> str:
+          ablated: dict[str, Series] | None = None, replayed: tuple[str, list[str]] | None = None) -> str:
     """The generated part of docs/fidelity.md: the figure, the paper's row beside ours, every budget,
-    every seed, the ablations (`ablated`: read_ablations) against MC."""
+    every seed, the replay of another run (`replayed`: its name and replay.lines, where this run
+    repeats one), the ablations (`ablated`: read_ablations) against MC."""
     lines = [BEGIN, "",
              f"![Success and normalized return against frames per controller, ours against the paper]({figure_link})",
              "",
@@ -214,6 +215,8 @@ def block(table: dict[str, Series], margins: Margins = Margins(), figure_link: s
             lines.append(f"| {frames_label(b)} | " + " | ".join(f"{row[r]['success']:.0f} ({row[r]['normalized_return']:.3f})"
                                                                for r in runs) + f" | {max(succ) - min(succ):.0f} |")
         lines.append("")
+    if replayed is not None:
+        lines += [f"### Replay of {replayed[0]}", ""] + replayed[1] + [""]
     lines += ["### Ablations", "",
               f"MC with one choice changed (the overrides given), the same seeds, at {frames_label(ABLATION_FRAMES)}; "
               "until an ablation gets there, an interim reading at its largest budget that MC has too, labelled "
@@ -296,7 +299,7 @@ def figure(table: dict[str, Series], path: Path) -> Path:
 
 
 def write_page(table: dict[str, Series], page: Path, figure_path: Path, margins: Margins = Margins(),
-               ablated: dict[str, Series] | None = None) -> None:
+               ablated: dict[str, Series] | None = None, replayed: tuple[str, list[str]] | None = None) -> None:
     """Replace the generated block of `page` (between BEGIN and END) and draw the figure."""
     text = page.read_text()
     if text.count(BEGIN) != 1 or text.count(END) != 1:
@@ -304,5 +307,5 @@ def write_page(table: dict[str, Series], page: Path, figure_path: Path, margins:
     head, rest = text.split(BEGIN)
     _, tail = rest.split(END)
     link = Path(os.path.relpath(figure_path.resolve(), page.resolve().parent)).as_posix()
-    page.write_text(head + block(table, margins, link, ablated) + tail)
+    page.write_text(head + block(table, margins, link, ablated, replayed) + tail)
     figure(table, figure_path)
