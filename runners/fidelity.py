@@ -10,8 +10,9 @@
 
 `train RUNS [--dry-run]` runs experiment=fidelity into RUNS as two chains of
 `runners.train` at the lowest priority (nice 19), one torch thread each, in PRECISION: MC to 1M
-frames; the ablations `hopper_mass` and `hopper_ctrl_cost`, MO and FI300 to 300k, the ablation
-`long_horizon`, then MO and FI300 on to 1M (an extension). The ablations
+frames; the ablations `hopper_mass` and `hopper_ctrl_cost`, MO and FI300 with Hopper's masses
+(the whole row of `hopper_mass`), MO and FI300 to 300k, the ablation `long_horizon`, then MO and
+FI300 on to 1M (an extension). The ablations
 (muscoord.report.fidelity.ABLATIONS) run 200k frames each into RUNS_ablations/<name>: a
 sibling, so that no report of RUNS mixes them with MC's own runs. It trains or resumes every pack
 where it stopped, so the same command goes on after any stop; each chain's output is
@@ -104,6 +105,10 @@ def ablation_runs(runs: Path) -> Path:
 # long_horizon again (the first run measured it at 200k), then MO and FI300 on to 1M.
 ABLATIONS_FIRST = ("hopper_mass", "hopper_ctrl_cost")   # before MO and FI300's 300k
 ABLATIONS_LATER = ("long_horizon",)                     # after it
+# Then (added 2026-12-24, when hopper_mass's MC walked at 90-100 % in its periodic evaluations by 120k):
+# MO and FI300 with each of fidelity.ROW_ABLATIONS, 200k, into the ablation's folder: does the change
+# reproduce the whole row or lift every controller? Right after ABLATIONS_FIRST, before MO and FI300's
+# 300k, which repeat the first run's published 300k.
 # The precision every chain trains in (algo.precision), set by the bf16 learning verdict
 # (docs/training.md, The bf16 learning verdict): a run keeps it on any machine (precision.json).
 PRECISION = "fp32"
@@ -111,16 +116,20 @@ PRECISION = "fp32"
 
 def chains(runs: Path) -> dict[str, list[list[str]]]:
     """{chain name: its runners.train commands, run one after another}: the fidelity run's plan.
-    "mc": MC to 1M. "mo_fi300": ABLATIONS_FIRST (200k each, about 3.5 core-hours each in fp32 on
-    the Zen 5 EPYC), MO and FI300 to 300k, ABLATIONS_LATER, MO and FI300 on to 1M (an extension)."""
+    "mc": MC to 1M. "mo_fi300": ABLATIONS_FIRST (200k each, about 3.7 core-hours each in fp32 on
+    the Zen 5 EPYC), MO and FI300 with each of fidelity.ROW_ABLATIONS (200k), MO and FI300 to 300k,
+    ABLATIONS_LATER, MO and FI300 on to 1M (an extension)."""
     train = [sys.executable, "-m", "runners.train", "-m", "experiment=fidelity"]
     common = ["logger=none", "progress=false", "algo.num_threads=1", f"algo.precision={PRECISION}"]
     ablations = {name: train + ["controller=mc", f"total_frames={fidelity.ABLATION_FRAMES}", *overrides] + common
                  + [f"hydra.sweep.dir={ablation_runs(runs) / name}"]
                  for name, (overrides, _) in fidelity.ABLATIONS.items()}
+    rows = [train + ["controller=mo,fi300", f"total_frames={fidelity.ABLATION_FRAMES}",
+                     *fidelity.ABLATIONS[name][0]] + common + [f"hydra.sweep.dir={ablation_runs(runs) / name}"]
+            for name in fidelity.ROW_ABLATIONS]
     common = common + [f"hydra.sweep.dir={runs}"]
     return {"mc": [train + ["controller=mc"] + common],
-            "mo_fi300": [*(ablations[name] for name in ABLATIONS_FIRST),
+            "mo_fi300": [*(ablations[name] for name in ABLATIONS_FIRST), *rows,
                          train + ["controller=mo,fi300", "total_frames=300000"] + common,
                          *(ablations[name] for name in ABLATIONS_LATER),
                          train + ["controller=mo,fi300"] + common]}
@@ -293,7 +302,8 @@ def main(argv=None) -> None:
             table = fidelity.read(args.source)
             fidelity.write_page(table, Path(args.page), Path(args.figure), margins,
                                 ablated=fidelity.read_ablations(args.source),
-                                replayed=replayed(args.source, args.against))
+                                replayed=replayed(args.source, args.against),
+                                ablated_rows=fidelity.read_ablation_rows(args.source))
             budgets = ", ".join(f"{fidelity.grid.label(t)} {len(s.budgets)} budget{'s' * (len(s.budgets) != 1)}"
                                 for t, s in table.items())
             print(f"{args.page}, {args.figure}: {budgets}")

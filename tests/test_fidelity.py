@@ -277,6 +277,34 @@ def test_an_ablation_short_of_its_budget_is_read_at_its_largest_shared_budget_la
     assert fidelity.ablation_budget(table["mc"], fidelity.read_ablations(published)["long_horizon"]) == 100_000
 
 
+def test_an_ablation_trained_for_the_whole_row_is_drawn_beside_the_paper_and_our_default(published, tmp_path):
+    """hopper_mass's MO and FI300 (ROW_ABLATIONS): its row at 200k against the paper's, paired with ours."""
+    ablated = published / fidelity.ABLATIONS_DIR / "hopper_mass"
+    for seed in range(5):
+        _published(ablated, "mc", seed, {100_000: (0.5, 0.5), 200_000: (0.90, 0.80)})
+        _published(ablated, "mo", seed, {100_000: (0.30, 0.40), 200_000: (0.30 + 0.01 * seed, 0.45)})
+        _published(ablated, "fi300", seed, {100_000: (0.4, 0.3)})          # short of 200k: interim at 100k
+    assert list(fidelity.read_ablations(published)) == ["hopper_mass"]                 # its MC: the MC table
+    rows = fidelity.read_ablation_rows(published)
+    assert list(rows) == ["hopper_mass"] and list(rows["hopper_mass"]) == ["mc", "mo", "fi300"]
+    text = "\n".join(fidelity.ablation_row_lines(fidelity.read(published), rows))
+    assert "**The row with hopper_mass** (`task.density=1000`)" in text
+    assert "| MC | 200k | 5 | 90.0 [90.0, 90.0] | 95.8 | -5.8 | +30.0 [" in text                 # MC's own 60 % at 200k
+    assert "| MO | 200k | 5 | 32.0 [" in text and "| 23.0 | +9.0 | +11.0 [" in text            # ours: 21 % at 200k
+    assert "| FI300 | 100k (interim) | 5 | 40.0 [40.0, 40.0] | 0.0 | +40.0 | +40.0 [" in text
+    assert text.rstrip().endswith("With hopper_mass: MC 90.0 % at 200k, MO 32.0 % at 200k, FI300 40.0 % at 100k, "
+                                  "interim; 2 of 3 controllers within ±15 points of the paper's success.")
+    page = tmp_path / "fidelity.md"
+    page.write_text(f"{fidelity.BEGIN}\n{fidelity.END}\n")
+    runner.main(["page", "--from", str(published), "--page", str(page), "--figure", str(tmp_path / "f.png")])
+    assert text in page.read_text()
+    shutil.rmtree(ablated / "monoped" / "substituted" / "5hz" / "mo")
+    shutil.rmtree(ablated / "monoped" / "substituted" / "5hz" / "fi300")
+    assert fidelity.read_ablation_rows(published) == {}                    # MC alone: no row table
+    runner.main(["page", "--from", str(published), "--page", str(page), "--figure", str(tmp_path / "f.png")])
+    assert "The row with" not in page.read_text()
+
+
 def test_train_plans_the_open_work_first_each_ablation_once_and_outside_the_sweep(tmp_path, capsys):
     runs = tmp_path / "fidelity"
     runner.main(["train", str(runs), "--dry-run"])
@@ -286,11 +314,14 @@ def test_train_plans_the_open_work_first_each_ablation_once_and_outside_the_swee
     assert len(first) == 1 and "controller=mc " in first[0] and "total_frames" not in first[0]  # MC to 1M, alone
     assert all(f"algo.precision={runner.PRECISION} " in line for line in lines)                 # one precision
     assert set(runner.ABLATIONS_FIRST + runner.ABLATIONS_LATER) == set(fidelity.ABLATIONS)       # each ablation once
-    n = len(runner.ABLATIONS_FIRST)
+    n, k = len(runner.ABLATIONS_FIRST), len(fidelity.ROW_ABLATIONS)
     assert "task.density=1000" in second[0]                                                     # hopper_mass first
-    assert "controller=mo,fi300 total_frames=300000" in second[n]                               # then MO and FI300 to 300k
+    for line, name in zip(second[n:n + k], fidelity.ROW_ABLATIONS):                             # then its whole row
+        assert ("controller=mo,fi300 total_frames=200000 " + " ".join(fidelity.ABLATIONS[name][0]) in line
+                and line.endswith(f"hydra.sweep.dir={tmp_path / 'fidelity_ablations' / name}"))
+    assert "controller=mo,fi300 total_frames=300000" in second[n + k]                           # then MO and FI300 to 300k
     assert "controller=mo,fi300" in second[-1] and "total_frames" not in second[-1]             # last: on to 1M
-    planned = second[:n] + second[n + 1:-1]
+    planned = second[:n] + second[n + k + 1:-1]
     assert len(planned) == len(fidelity.ABLATIONS) == 3
     for name, (overrides, _) in fidelity.ABLATIONS.items():
         mine = [line for line in planned if line.endswith(f"hydra.sweep.dir={tmp_path / 'fidelity_ablations' / name}")]
@@ -305,7 +336,7 @@ def test_status_counts_each_step_of_each_chain_from_its_folders(tmp_path, capsys
     (seed0 / "metrics.csv").write_text("frames,episodes\n500,1\n1234,2\n")
     runner.main(["status", str(runs)])
     lines = capsys.readouterr().out.splitlines()
-    assert [line.split(":")[0] for line in lines] == ["mc 1/1"] + [f"mo_fi300 {i}/5" for i in range(1, 6)]
+    assert [line.split(":")[0] for line in lines] == ["mc 1/1"] + [f"mo_fi300 {i}/6" for i in range(1, 7)]
     assert lines[0] == (f"mc 1/1: controller=mc algo.precision={runner.PRECISION} hydra.sweep.dir={runs}: 5 runs: "
                         f"0 done, 1 partial (at 1,234 frames), 4 pending")
     assert lines[1].endswith("hopper_mass: 5 runs: 0 done, 0 partial, 5 pending") and "task.density=1000" in lines[1]

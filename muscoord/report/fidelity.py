@@ -2,7 +2,8 @@
 
     table = read(dest)         # {controller: budgets_at.Series} of the runs muscoord.publish wrote
     ablated = read_ablations(dest)    # {ablation: Series} of MC with one choice changed (ABLATIONS)
-    write_page(table, page, figure, ablated=ablated)   # the generated block of docs/fidelity.md, its figure
+    rows = read_ablation_rows(dest)   # {ablation: {controller: Series}}: the whole row with it (ROW_ABLATIONS)
+    write_page(table, page, figure, ablated=ablated, ablated_rows=rows)   # the generated block of docs/fidelity.md, its figure
 
 The page counts a budget once every published seed of the controller has its full evaluation
 there (a pack's members reach a budget together), so a budget is either whole or absent.
@@ -61,6 +62,11 @@ ABLATIONS = {
                      "of 2 s, so that a fall costs what it loses; the study's own c_ν is 0.5, so a measurement "
                      "of the mechanism, not a candidate default"),
 }
+# Ablations trained for the whole row, MO and FI300 too (ABLATION_FRAMES, the same seeds, into the
+# ablation's folder): does the change reproduce the paper's row, or lift every controller alike? Only
+# a change that keeps FI300 near the paper's 0 % and MO near its 23 % while MC rises is one the row
+# supports (docs/fidelity2.md, "The row with Hopper's masses").
+ROW_ABLATIONS = ("hopper_mass",)
 
 
 # ------------------------------------------------------------------------------------ reading
@@ -93,6 +99,17 @@ def read_ablations(dest: str | Path) -> dict[str, Series]:
         folder = Path(dest) / ABLATIONS_DIR / name
         if folder.is_dir() and any(folder.rglob(CONFIG)) and "mc" in (found := read(folder)):
             out[name] = found["mc"]
+    return out
+
+
+def read_ablation_rows(dest: str | Path) -> dict[str, dict[str, Series]]:
+    """{ablation name: {controller tag: Series}} for every ROW_ABLATIONS entry below `dest`/ablations/
+    that has a controller other than MC published (MC alone is `read_ablations`' table)."""
+    out = {}
+    for name in ROW_ABLATIONS:
+        folder = Path(dest) / ABLATIONS_DIR / name
+        if folder.is_dir() and any(folder.rglob(CONFIG)) and set(found := read(folder)) - {"mc"}:
+            out[name] = found
     return out
 
 
@@ -138,6 +155,51 @@ def ablation_lines(baseline: Series | None, ablated: dict[str, Series], frames: 
     return lines
 
 
+def ablation_row_lines(table: dict[str, Series], rows: dict[str, dict[str, Series]],
+                       frames: int = ABLATION_FRAMES) -> list[str]:
+    """The page's whole-row ablations (`rows`: read_ablation_rows): per ablation and controller, at
+    `frames` (or, labelled interim, at its largest whole budget below), beside the paper and beside our
+    default's same controller at that budget (`table`, paired by seed, where it has that budget),
+    and one line per ablation: which controllers land within ±WITHIN of the paper's success."""
+    out = []
+    for name, found in rows.items():
+        changed = ", ".join(f"`{o}`" for o in ABLATIONS[name][0])
+        out += [f"**The row with {name}** ({changed}): MC, MO and FI300 with the change, the same seeds, at "
+                f"{frames_label(frames)}, beside the paper and beside our default at that budget (Δ paired by seed).",
+                "", "| controller | frames | n | success (%) | paper | Δ paper (pp) | Δ on our default (pp) | "
+                "normalized return | paper | Δ on our default |", "|---|---|---|---|---|---|---|---|---|---|"]
+        inside, verdicts = [], []
+        for tag in sorted(found, key=grid.controller_key):
+            s = found[tag]
+            shared = [b for b in s.budgets if b <= frames]
+            paper = PAPER.get(tag)
+            if not shared:
+                out.append(f"| {_label(tag)} | – | 0 | no whole budget yet | | | | | | |")
+                continue
+            at = max(shared)
+            succ, ret = s.stat(at, "success"), s.stat(at, "normalized_return")
+            base = table.get(tag)
+            d = {m: None if base is None or at not in base.values else paired_difference(base, s, at, m)
+                 for m in SHOWN}
+            delta = None if paper is None else succ.value - paper[0]
+            label = frames_label(at) + ("" if at == frames else " (interim)")
+            out.append(f"| {_label(tag)} | {label} | {s.seeds(at)} | {show(succ, 1)} | "
+                       f"{'–' if paper is None else f'{paper[0]:.1f}'} | {'–' if delta is None else f'{delta:+.1f}'} | "
+                       f"{show(d['success'], 1, signed=True)} | {show(ret, 3)} | "
+                       f"{'–' if paper is None else f'{paper[1]:.3f}'} | {show(d['normalized_return'], 3, signed=True)} |")
+            if paper is not None:
+                verdicts.append(f"{_label(tag)} {succ.value:.1f} % at {frames_label(at)}"
+                                + ("" if at == frames else ", interim"))
+                inside.append(abs(delta) <= WITHIN)
+        if verdicts:
+            n_in = sum(inside)
+            what = ("every controller within" if n_in == len(inside) == len(PAPER) else
+                    f"{n_in} of {len(inside)} controllers within")
+            out += ["", f"With {name}: {', '.join(verdicts)}; {what} ±{WITHIN:g} points of the paper's success."]
+        out.append("")
+    return out
+
+
 def upto(s: Series, frames: int) -> Series:
     """The series as it stood at budget `frames` (its budgets up to it)."""
     return Series(s.task, s.freq, s.obs, s.controller, {b: v for b, v in s.values.items() if b <= frames}, s.seed_of)
@@ -158,10 +220,12 @@ def _label(tag: str) -> str:
 
 
 def block(table: dict[str, Series], margins: Margins = Margins(), figure_link: str = "img/fidelity.png",
-          ablated: dict[str, Series] | None = None, replayed: tuple[str, list[str]] | None = None) -> str:
+          ablated: dict[str, Series] | None = None, replayed: tuple[str, list[str]] | None = None,
+          ablated_rows: dict[str, dict[str, Series]] | None = None) -> str:
     """The generated part of docs/fidelity.md: the figure, the paper's row beside ours, every budget,
     every seed, the replay of another run (`replayed`: its name and replay.lines, where this run
-    repeats one), the ablations (`ablated`: read_ablations) against MC."""
+    repeats one), the ablations (`ablated`: read_ablations) against MC and, where one was trained for the
+    whole row (`ablated_rows`: read_ablation_rows), its row beside the paper's."""
     lines = [BEGIN, "",
              f"![Success and normalized return against frames per controller, ours against the paper]({figure_link})",
              "",
@@ -222,6 +286,7 @@ def block(table: dict[str, Series], margins: Margins = Margins(), figure_link: s
               "until an ablation gets there, an interim reading at its largest budget that MC has too, labelled "
               "*interim*. Δ: ablated − MC, paired by seed, mean [95 % seed-bootstrap CI].", ""]
     lines += ablation_lines(table.get("mc"), ablated or {}) + [""]
+    lines += ablation_row_lines(table, ablated_rows or {})
     lines += ["### Conclusion (computed)", ""] + conclusion(table, margins) + ["", END]
     return "\n".join(lines)
 
@@ -299,7 +364,8 @@ def figure(table: dict[str, Series], path: Path) -> Path:
 
 
 def write_page(table: dict[str, Series], page: Path, figure_path: Path, margins: Margins = Margins(),
-               ablated: dict[str, Series] | None = None, replayed: tuple[str, list[str]] | None = None) -> None:
+               ablated: dict[str, Series] | None = None, replayed: tuple[str, list[str]] | None = None,
+               ablated_rows: dict[str, dict[str, Series]] | None = None) -> None:
     """Replace the generated block of `page` (between BEGIN and END) and draw the figure."""
     text = page.read_text()
     if text.count(BEGIN) != 1 or text.count(END) != 1:
@@ -307,5 +373,5 @@ def write_page(table: dict[str, Series], page: Path, figure_path: Path, margins:
     head, rest = text.split(BEGIN)
     _, tail = rest.split(END)
     link = Path(os.path.relpath(figure_path.resolve(), page.resolve().parent)).as_posix()
-    page.write_text(head + block(table, margins, link, ablated, replayed) + tail)
+    page.write_text(head + block(table, margins, link, ablated, replayed, ablated_rows) + tail)
     figure(table, figure_path)
