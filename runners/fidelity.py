@@ -105,7 +105,7 @@ def ablation_runs(runs: Path) -> Path:
 # long_horizon again (the first run measured it at 200k), then MO and FI300 on to 1M.
 ABLATIONS_FIRST = ("hopper_mass", "hopper_ctrl_cost")   # before MO and FI300's 300k
 ABLATIONS_LATER = ("long_horizon",)                     # after it
-# Then (added 2026-12-24, when hopper_mass's MC walked at 90-100 % in its periodic evaluations by 120k):
+# Then (added 2026-12-24, when hopper_mass's MC walked at 50-100 % success in its periodic evaluations from 120k):
 # MO and FI300 with each of fidelity.ROW_ABLATIONS, 200k, into the ablation's folder: does the change
 # reproduce the whole row or lift every controller? Right after ABLATIONS_FIRST, before MO and FI300's
 # 300k, which repeat the first run's published 300k.

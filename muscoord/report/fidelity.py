@@ -65,7 +65,7 @@ ABLATIONS = {
 # Ablations trained for the whole row, MO and FI300 too (ABLATION_FRAMES, the same seeds, into the
 # ablation's folder): does the change reproduce the paper's row, or lift every controller alike? Only
 # a change that keeps FI300 near the paper's 0 % and MO near its 23 % while MC rises is one the row
-# supports (docs/fidelity2.md, "The row with Hopper's masses").
+# supports (docs/fidelity2.md, "The whole row with Hopper's masses").
 ROW_ABLATIONS = ("hopper_mass",)
 
 
