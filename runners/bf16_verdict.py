@@ -24,6 +24,7 @@ import sys
 from pathlib import Path
 
 from muscoord.config import ConfigError
+from muscoord.priority import LOWEST, lower_session_priority
 from muscoord.publish import publish
 from muscoord.report import bf16_verdict
 
@@ -69,7 +70,8 @@ def main(argv=None) -> None:
             if args.dry_run:
                 print(" ".join(command))
                 return
-            sys.exit(subprocess.call(command, cwd=ROOT, preexec_fn=lambda: os.nice(19)))
+            lower_session_priority()   # started by setsid: the session's scheduling group at nice 19 too
+            sys.exit(subprocess.call(command, cwd=ROOT, preexec_fn=lambda: os.nice(LOWEST)))
         if args.command == "publish":
             for p in bf16_verdict.PRECISIONS:
                 done = publish(Path(args.runs) / p, Path(args.to) / p, policies=False)

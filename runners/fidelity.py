@@ -54,6 +54,7 @@ from omegaconf import OmegaConf
 
 from muscoord.config import ConfigError
 from muscoord.grid import grid_jobs, grid_runs
+from muscoord.priority import LOWEST, lower_session_priority
 from muscoord.publish import evaluated_runs, publish
 from muscoord.report import fidelity, replay
 from muscoord.report.budgets_at import Margins
@@ -198,8 +199,10 @@ def eta(folder: Path, frames: int, total: int | None) -> str:
 
 
 def run_chains(runs: Path) -> int:
-    """Run `chains(runs)` side by side at nice 19; the largest exit code of the commands run."""
+    """Run `chains(runs)` side by side at nice 19 (and, started by `setsid`, its session's scheduling
+    group at nice 19 too: muscoord.priority); the largest exit code of the commands run."""
     runs.mkdir(parents=True, exist_ok=True)
+    lower_session_priority()
     children: list[subprocess.Popen] = []
     codes: list[int] = []
     stopping = threading.Event()
@@ -210,7 +213,7 @@ def run_chains(runs: Path) -> int:
                 if stopping.is_set():
                     return
                 child = subprocess.Popen(command, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
-                                         preexec_fn=lambda: os.nice(19))
+                                         preexec_fn=lambda: os.nice(LOWEST))
                 children.append(child)
                 codes.append(child.wait())
                 if codes[-1] != 0:

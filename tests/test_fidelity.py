@@ -423,6 +423,8 @@ def test_train_runs_two_chains_in_order_and_passes_sigterm_on(tmp_path, monkeypa
     monkeypatch.setattr(runner, "chains", lambda runs: {
         "a": [[sys.executable, "-c", waits]],
         "b": [[sys.executable, "-c", "print('b1')"], [sys.executable, "-c", f"open({str(later)!r}, 'w').close()"]]})
+    lowered = []
+    monkeypatch.setattr(runner, "lower_session_priority", lambda: lowered.append(True))  # not this test's group
     previous = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
 
     def terminate_when_ready():
@@ -442,3 +444,4 @@ def test_train_runs_two_chains_in_order_and_passes_sigterm_on(tmp_path, monkeypa
     assert code == 3 and time.monotonic() - started < 30       # the waiting child got SIGTERM and stopped
     assert later.exists()                                      # chain b ran its second command after its first
     assert (tmp_path / "runs.b.log").read_text().strip() == "b1"
+    assert lowered == [True]                                   # the session's group asked for nice 19 once
