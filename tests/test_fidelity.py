@@ -258,6 +258,9 @@ def test_ablations_are_read_apart_and_paired_by_seed_against_mc(published, tmp_p
     text = page.read_text()
     assert "| hopper_mass | `task.density=1000` | 200k | 4 | 59.5 [" in text and "| +7.5 [" in text
     assert "| 0.600 [0.600, 0.600] | 0.700 [0.700, 0.700] | +0.100 [0.100, 0.100] |" in text
+    plain = fidelity.figure(table, tmp_path / "plain.png").read_bytes()
+    drawn = fidelity.figure(table, tmp_path / "drawn.png", found).read_bytes()
+    assert drawn != plain and (tmp_path / "f.png").read_bytes() == drawn      # the page's figure draws the ablation
     assert "| hopper_ctrl_cost | `task.reward.ctrl_weight=9.877e-08` | – | 0 | not run yet |" in text
 
 

@@ -325,9 +325,14 @@ def conclusion(table: dict[str, Series], margins: Margins = Margins()) -> list[s
     return out + ["", verdict]
 
 
-def figure(table: dict[str, Series], path: Path) -> Path:
+ABLATION_MARKERS = ("D", "s", "^", "v", "P")   # one per ablation, in ABLATIONS' order
+
+
+def figure(table: dict[str, Series], path: Path, ablated: dict[str, Series] | None = None) -> Path:
     """Success (%) and normalized return against frames, a colour per controller: every seed's
-    line faint, the mean bold with its 95 % CI band, the paper's value a dashed line."""
+    line faint, the mean bold with its 95 % CI band, the paper's value a dashed line; each
+    ablation (`ablated`: read_ablations, MC with one change) its mean per budget, hollow markers
+    in MC's colour, thin dotted."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -349,14 +354,21 @@ def figure(table: dict[str, Series], path: Path) -> Path:
                                 color=c, alpha=0.15, lw=0)
             if tag in PAPER:
                 ax.axhline(PAPER[tag][i], color=c, ls="--", lw=1.2)
+        for (change_name, changed), marker in zip((ablated or {}).items(), ABLATION_MARKERS):
+            if changed.budgets:
+                ax.plot(changed.budgets, [changed.stat(b, m).value for b in changed.budgets],
+                        color=COLOURS.get("mc", "grey"), ls=":", lw=1.0, marker=marker, ms=6, mfc="none",
+                        label=f"{_label('mc')}, {change_name}")
         ax.set_xlabel("frames (control steps)")
         ax.set_ylabel(name)
         ax.xaxis.set_major_formatter(lambda x, _: frames_label(x))
         ax.grid(alpha=0.3)
     axes[0].set_ylim(-3, 103)
     handles, labels = axes[0].get_legend_handles_labels()  # below the plots: inside, it hid MC's paper line
-    fig.legend(handles, labels, title="ours (bold: mean, band: 95 % CI, faint: seeds); dashed: paper",
-               fontsize=8, title_fontsize=8, loc="outside lower center", ncol=len(labels))
+    title = "ours (bold: mean, band: 95 % CI, faint: seeds); dashed: paper" + (
+        "; dotted, hollow: MC with one change, mean over seeds" if ablated else "")
+    fig.legend(handles, labels, title=title, fontsize=8, title_fontsize=8, loc="outside lower center",
+               ncol=min(len(labels), 4))
     fig.suptitle("Monoped, 5 Hz, substituted observations: ours against the paper")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -374,4 +386,4 @@ def write_page(table: dict[str, Series], page: Path, figure_path: Path, margins:
     _, tail = rest.split(END)
     link = Path(os.path.relpath(figure_path.resolve(), page.resolve().parent)).as_posix()
     page.write_text(head + block(table, margins, link, ablated, replayed, ablated_rows) + tail)
-    figure(table, figure_path)
+    figure(table, figure_path, ablated)
