@@ -24,8 +24,9 @@ LOWEST = 19
 def lower_session_priority() -> bool:
     """Set the nice of this process's autogroup to 19 where the process leads its own session (so the
     group holds only it and the children it starts); True when it did, False where it does not lead
-    its session or the kernel has no autogroup (no /proc/self/autogroup, or it is not writable)."""
-    if os.getsid(0) != os.getpid():
+    its session or the kernel has no autogroup (no /proc/self/autogroup, or it is not writable; no
+    sessions at all on Windows)."""
+    if not hasattr(os, "getsid") or os.getsid(0) != os.getpid():
         return False
     try:
         AUTOGROUP.write_text(f"{LOWEST}\n")

@@ -29,9 +29,11 @@ def test_a_process_in_someone_elses_session_leaves_the_group_alone(tmp_path, mon
     assert group.read_text() == "/autogroup-7 nice 0\n"
 
 
-def test_no_autogroup_is_no_error(tmp_path, monkeypatch):
+def test_no_autogroup_or_no_sessions_is_no_error(tmp_path, monkeypatch):
     monkeypatch.setattr(priority, "AUTOGROUP", tmp_path / "absent" / "autogroup")
     monkeypatch.setattr(os, "getsid", lambda pid: os.getpid())
+    assert priority.lower_session_priority() is False
+    monkeypatch.delattr(os, "getsid")                                   # Windows: no sessions
     assert priority.lower_session_priority() is False
 
 
