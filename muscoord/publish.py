@@ -39,6 +39,19 @@ def _budgets(results_at: Path) -> set[int]:
     return {int(f.stem) for f in results_at.glob("*.json") if f.stem.isdigit()} if results_at.is_dir() else set()
 
 
+def unpublished(runs: str | Path, dest: str | Path) -> dict[tuple[str, int], int]:
+    """{(a run's folder below `runs` without its seed folder, frames): how many of its runs} for every
+    full evaluation below `runs` that `dest` does not hold yet (what `publish` would add)."""
+    runs, dest = Path(runs), Path(dest)
+    missing: dict[tuple[str, int], int] = {}
+    for folder in evaluated_runs(runs) if runs.is_dir() else []:
+        rel = folder.relative_to(runs)
+        for frames in sorted(_budgets(folder / RESULTS_AT) - _budgets(dest / rel / RESULTS_AT)):
+            key = (rel.parent.as_posix(), frames)
+            missing[key] = missing.get(key, 0) + 1
+    return missing
+
+
 def publish(runs: str | Path, dest: str | Path, policies: bool = True) -> list[Path]:
     """Copy every run below `runs` (a folder with config.yaml and results_at/) into `dest` at the
     same relative path: config.yaml, results_at/*.json and *.episodes.csv, and (with `policies`) its

@@ -18,10 +18,11 @@ sibling, so that no report of RUNS mixes them with MC's own runs. It trains or r
 where it stopped, so the same command goes on after any stop; each chain's output is
 appended to RUNS.<chain>.log. SIGTERM or SIGINT is passed to the trainings (they checkpoint).
 
-`status RUNS` prints, per chain and step, its runs' counts (done, partial, pending), the
+`status RUNS [--name NAME]` prints, per chain and step, its runs' counts (done, partial, pending), the
 frames its partial runs reached and, from the slowest one's metrics.csv, its pace over its last
 5,000 frames and the hours to its next full evaluation and to the step's total, from the
-folders alone (runners.grid's look, nothing run).
+folders alone (runners.grid's look, nothing run); then, for a run published as NAME (default
+the folder's name where it is one of RUN_NAMES), the finished budgets docs/data/NAME lacks.
 
 `publish RUNS [--name NAME] [--to DIR]` copies, per run below RUNS, its config.yaml, its full evaluations
 (results_at/<frames>.json and .episodes.csv) and its exported policy (policy.pt: the actor
@@ -55,7 +56,7 @@ from omegaconf import OmegaConf
 from muscoord.config import ConfigError
 from muscoord.grid import grid_jobs, grid_runs
 from muscoord.priority import LOWEST, lower_session_priority
-from muscoord.publish import evaluated_runs, publish
+from muscoord.publish import evaluated_runs, publish, unpublished
 from muscoord.report import fidelity, replay
 from muscoord.report.budgets_at import Margins
 from muscoord.report.budgets_at_figure import frames_label
@@ -162,6 +163,20 @@ def step_status(command: list[str]) -> str:
             f"{count['pending']} pending")
 
 
+def publish_status(runs: Path, dest: Path) -> str:
+    """One line: the finished budgets of RUNS (and RUNS_ablations) that `dest` does not hold yet, or
+    that it holds them all."""
+    missing = {**unpublished(runs, dest),
+               **{(f"{fidelity.ABLATIONS_DIR}/{k[0]}", k[1]): n
+                  for k, n in unpublished(ablation_runs(runs), dest / fidelity.ABLATIONS_DIR).items()}}
+    shown = dest.relative_to(ROOT) if dest.is_relative_to(ROOT) else dest
+    if not missing:
+        return f"published: every finished budget is in {shown}"
+    what = ", ".join(f"{group} {frames_label(frames)} ({n} run{'s' * (n != 1)})"
+                     for (group, frames), n in sorted(missing.items()))
+    return f"not yet published into {shown}: {what}; run `publish`"
+
+
 def pace(folder: Path, window: int = PACE_WINDOW) -> float | None:
     """Frames per second of the run over its last `window` frames of metrics.csv (its wall time
     carries on over resumes); None without two rows that far apart in wall time."""
@@ -242,8 +257,11 @@ def main(argv=None) -> None:
     trn = sub.add_parser("train", help="start or resume the fidelity run: two chains of runners.train at nice 19")
     trn.add_argument("runs", help="the sweep folder, outside the work tree (e.g. $HOME/muscoord-runs/fidelity)")
     trn.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
-    sta = sub.add_parser("status", help="how far each step of each chain got (from the run folders)")
+    sta = sub.add_parser("status", help="how far each step of each chain got (from the run folders), and "
+                         "which finished budgets are not yet published")
     sta.add_argument("runs", help="the sweep folder the run trains into")
+    sta.add_argument("--name", default=None, help="the published run it feeds (default: the folder's name where "
+                     f"that is one of {', '.join(RUN_NAMES)}; else no publish line)")
     pub = sub.add_parser("publish", help="copy the run's evaluations and exported policies into the repository")
     pub.add_argument("runs", help="the fidelity sweep folder (hydra.sweep.dir of experiment=fidelity)")
     pub.add_argument("--name", default=NAME, help=f"the run's name: --to's default docs/data/NAME (default {NAME})")
@@ -283,9 +301,13 @@ def main(argv=None) -> None:
                 return
             sys.exit(run_chains(runs))
         if args.command == "status":
-            for name, commands in chains(Path(args.runs).expanduser().resolve()).items():
+            runs = Path(args.runs).expanduser().resolve()
+            for name, commands in chains(runs).items():
                 for i, command in enumerate(commands, 1):
                     print(f"{name} {i}/{len(commands)}: {step_status(command)}", flush=True)
+            name = args.name or (runs.name if runs.name in RUN_NAMES else None)
+            if name is not None:
+                print(publish_status(runs, ROOT / "docs" / "data" / published_name(name)), flush=True)
             return
         if args.command == "publish":
             runs = Path(args.runs).expanduser()

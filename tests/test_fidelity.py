@@ -339,11 +339,29 @@ def test_status_counts_each_step_of_each_chain_from_its_folders(tmp_path, capsys
     (seed0 / "metrics.csv").write_text("frames,episodes\n500,1\n1234,2\n")
     runner.main(["status", str(runs)])
     lines = capsys.readouterr().out.splitlines()
-    assert [line.split(":")[0] for line in lines] == ["mc 1/1"] + [f"mo_fi300 {i}/6" for i in range(1, 7)]
+    assert [line.split(":")[0] for line in lines[:-1]] == ["mc 1/1"] + [f"mo_fi300 {i}/6" for i in range(1, 7)]
+    assert lines[-1] == "published: every finished budget is in docs/data/fidelity"   # nothing evaluated here
     assert lines[0] == (f"mc 1/1: controller=mc algo.precision={runner.PRECISION} hydra.sweep.dir={runs}: 5 runs: "
                         f"0 done, 1 partial (at 1,234 frames), 4 pending")
     assert lines[1].endswith("hopper_mass: 5 runs: 0 done, 0 partial, 5 pending") and "task.density=1000" in lines[1]
     assert lines[3].endswith(": 10 runs: 0 done, 0 partial, 10 pending")
+
+
+def test_status_names_the_finished_budgets_not_yet_published(tiny_run, tmp_path):
+    """A run and an ablation evaluated at 100 and 200 frames; the published folder holds the run's 100."""
+    root, run = tiny_run
+    runs = tmp_path / "fidelity2"
+    shutil.copytree(root, runs)
+    shutil.copytree(root, tmp_path / "fidelity2_ablations" / "hopper_mass")
+    dest = tmp_path / "published"
+    assert runner.publish_status(runs, dest) == (
+        f"not yet published into {dest}: ablations/hopper_mass/monoped/substituted/5hz/mc 100 (1 run), "
+        "ablations/hopper_mass/monoped/substituted/5hz/mc 200 (1 run), monoped/substituted/5hz/mc 100 (1 run), "
+        "monoped/substituted/5hz/mc 200 (1 run); run `publish`")
+    runner.main(["publish", str(runs), "--to", str(dest)])
+    assert runner.publish_status(runs, dest) == f"published: every finished budget is in {dest}"
+    (dest / "monoped" / "substituted" / "5hz" / "mc" / "seed0" / "results_at" / "200.json").unlink()
+    assert runner.publish_status(runs, dest).endswith(": monoped/substituted/5hz/mc 200 (1 run); run `publish`")
 
 
 def test_an_unknown_run_name_is_one_line_naming_the_known_ones(capsys):
