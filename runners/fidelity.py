@@ -10,9 +10,9 @@
 
 `train RUNS [--dry-run]` runs experiment=fidelity into RUNS as two chains of
 `runners.train` at the lowest priority (nice 19), one torch thread each, in PRECISION: MC to 1M
-frames; the ablations `hopper_mass` and `hopper_ctrl_cost`, MO and FI300 with Hopper's masses
-(the whole row of `hopper_mass`), MO and FI300 to 300k, the ablation `long_horizon`, then MO and
-FI300 on to 1M (an extension). The ablations
+frames, then the ablation `long_horizon`; the ablations `hopper_mass` and `hopper_ctrl_cost`, MO
+and FI300 with Hopper's masses (the whole row of `hopper_mass`), MO and FI300 to 300k, then MO
+and FI300 on to 1M (an extension). The ablations
 (muscoord.report.fidelity.ABLATIONS) run 200k frames each into RUNS_ablations/<name>: a
 sibling, so that no report of RUNS mixes them with MC's own runs. It trains or resumes every pack
 where it stopped, so the same command goes on after any stop; each chain's output is
@@ -106,11 +106,12 @@ def ablation_runs(runs: Path) -> Path:
 # ablations not yet measured, then MO and FI300 to 300k (the first run's 300k is published), then
 # long_horizon again (the first run measured it at 200k), then MO and FI300 on to 1M.
 ABLATIONS_FIRST = ("hopper_mass", "hopper_ctrl_cost")   # before MO and FI300's 300k
-ABLATIONS_LATER = ("long_horizon",)                     # after it
+ABLATIONS_LATER = ("long_horizon",)                     # after MC's 1M, on MC's core (it idles then)
 # Then (added 2026-12-24, when hopper_mass's MC walked at 50-100 % success in its periodic evaluations from 120k):
 # MO and FI300 with each of fidelity.ROW_ABLATIONS, 200k, into the ablation's folder: does the change
 # reproduce the whole row or lift every controller? Right after ABLATIONS_FIRST, before MO and FI300's
-# 300k, which repeat the first run's published 300k.
+# 300k, which repeat the first run's published 300k. And ABLATIONS_LATER moved onto MC's chain, after
+# its 1M: MC's core would idle for about 35 h while the other chain works (measured 2026-12-24).
 # The precision every chain trains in (algo.precision), set by the bf16 learning verdict
 # (docs/training.md, The bf16 learning verdict): a run keeps it on any machine (precision.json).
 PRECISION = "fp32"
@@ -118,9 +119,9 @@ PRECISION = "fp32"
 
 def chains(runs: Path) -> dict[str, list[list[str]]]:
     """{chain name: its runners.train commands, run one after another}: the fidelity run's plan.
-    "mc": MC to 1M. "mo_fi300": ABLATIONS_FIRST (200k each, about 3.7 core-hours each in fp32 on
-    the Zen 5 EPYC), MO and FI300 with each of fidelity.ROW_ABLATIONS (200k), MO and FI300 to 300k,
-    ABLATIONS_LATER, MO and FI300 on to 1M (an extension)."""
+    "mc": MC to 1M, then ABLATIONS_LATER. "mo_fi300": ABLATIONS_FIRST (200k each, about 3.7
+    core-hours each in fp32 on the Zen 5 EPYC), MO and FI300 with each of fidelity.ROW_ABLATIONS
+    (200k), MO and FI300 to 300k, MO and FI300 on to 1M (an extension)."""
     train = [sys.executable, "-m", "runners.train", "-m", "experiment=fidelity"]
     common = ["logger=none", "progress=false", "algo.num_threads=1", f"algo.precision={PRECISION}"]
     ablations = {name: train + ["controller=mc", f"total_frames={fidelity.ABLATION_FRAMES}", *overrides] + common
@@ -130,10 +131,9 @@ def chains(runs: Path) -> dict[str, list[list[str]]]:
                      *fidelity.ABLATIONS[name][0]] + common + [f"hydra.sweep.dir={ablation_runs(runs) / name}"]
             for name in fidelity.ROW_ABLATIONS]
     common = common + [f"hydra.sweep.dir={runs}"]
-    return {"mc": [train + ["controller=mc"] + common],
+    return {"mc": [train + ["controller=mc"] + common, *(ablations[name] for name in ABLATIONS_LATER)],
             "mo_fi300": [*(ablations[name] for name in ABLATIONS_FIRST), *rows,
                          train + ["controller=mo,fi300", "total_frames=300000"] + common,
-                         *(ablations[name] for name in ABLATIONS_LATER),
                          train + ["controller=mo,fi300"] + common]}
 
 

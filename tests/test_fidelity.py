@@ -314,7 +314,8 @@ def test_train_plans_the_open_work_first_each_ablation_once_and_outside_the_swee
     lines = capsys.readouterr().out.splitlines()
     first = [line for line in lines if line.startswith("mc: ")]
     second = [line for line in lines if line.startswith("mo_fi300: ")]
-    assert len(first) == 1 and "controller=mc " in first[0] and "total_frames" not in first[0]  # MC to 1M, alone
+    assert "controller=mc " in first[0] and "total_frames" not in first[0]                      # MC to 1M first
+    assert len(first) == 1 + len(runner.ABLATIONS_LATER)                                        # then the later ones
     assert all(f"algo.precision={runner.PRECISION} " in line for line in lines)                 # one precision
     assert set(runner.ABLATIONS_FIRST + runner.ABLATIONS_LATER) == set(fidelity.ABLATIONS)       # each ablation once
     n, k = len(runner.ABLATIONS_FIRST), len(fidelity.ROW_ABLATIONS)
@@ -324,7 +325,8 @@ def test_train_plans_the_open_work_first_each_ablation_once_and_outside_the_swee
                 and line.endswith(f"hydra.sweep.dir={tmp_path / 'fidelity_ablations' / name}"))
     assert "controller=mo,fi300 total_frames=300000" in second[n + k]                           # then MO and FI300 to 300k
     assert "controller=mo,fi300" in second[-1] and "total_frames" not in second[-1]             # last: on to 1M
-    planned = second[:n] + second[n + k + 1:-1]
+    assert len(second) == n + k + 2
+    planned = second[:n] + first[1:]
     assert len(planned) == len(fidelity.ABLATIONS) == 3
     for name, (overrides, _) in fidelity.ABLATIONS.items():
         mine = [line for line in planned if line.endswith(f"hydra.sweep.dir={tmp_path / 'fidelity_ablations' / name}")]
@@ -339,12 +341,13 @@ def test_status_counts_each_step_of_each_chain_from_its_folders(tmp_path, capsys
     (seed0 / "metrics.csv").write_text("frames,episodes\n500,1\n1234,2\n")
     runner.main(["status", str(runs)])
     lines = capsys.readouterr().out.splitlines()
-    assert [line.split(":")[0] for line in lines[:-1]] == ["mc 1/1"] + [f"mo_fi300 {i}/6" for i in range(1, 7)]
+    assert [line.split(":")[0] for line in lines[:-1]] == ["mc 1/2", "mc 2/2"] + [f"mo_fi300 {i}/5" for i in range(1, 6)]
     assert lines[-1] == "published: every finished budget is in docs/data/fidelity"   # nothing evaluated here
-    assert lines[0] == (f"mc 1/1: controller=mc algo.precision={runner.PRECISION} hydra.sweep.dir={runs}: 5 runs: "
+    assert lines[0] == (f"mc 1/2: controller=mc algo.precision={runner.PRECISION} hydra.sweep.dir={runs}: 5 runs: "
                         f"0 done, 1 partial (at 1,234 frames), 4 pending")
-    assert lines[1].endswith("hopper_mass: 5 runs: 0 done, 0 partial, 5 pending") and "task.density=1000" in lines[1]
-    assert lines[3].endswith(": 10 runs: 0 done, 0 partial, 10 pending")
+    assert lines[1].endswith("long_horizon: 5 runs: 0 done, 0 partial, 5 pending") and "algo.c_nu=0.1" in lines[1]
+    assert lines[2].endswith("hopper_mass: 5 runs: 0 done, 0 partial, 5 pending") and "task.density=1000" in lines[2]
+    assert lines[4].endswith(": 10 runs: 0 done, 0 partial, 10 pending")
 
 
 def test_status_names_the_finished_budgets_not_yet_published(tiny_run, tmp_path):
