@@ -24,9 +24,9 @@ from omegaconf import OmegaConf
 from muscoord.config import ConfigError
 from muscoord.report import grid
 from muscoord.report.budgets_at_figure import frames_label
+from muscoord.report.fidelity import ABLATIONS_DIR   # <published>/ablations/<name>/...
 from muscoord.rundir import CONFIG, RESULTS_AT
 
-ABLATIONS_DIR = "ablations"   # muscoord.report.fidelity.ABLATIONS_DIR: <published>/ablations/<name>/...
 POLICIES = ("deterministic", "stochastic")
 
 
