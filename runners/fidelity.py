@@ -324,11 +324,11 @@ def main(argv=None) -> None:
             sys.exit(0 if found and all(r.replays for r in found) else 1)
         else:
             margins = Margins(args.margin_success, args.margin_return)
-            table = fidelity.read(args.source)
+            table, tables = fidelity.read(args.source), fidelity.read_ablation_tables(args.source)
             fidelity.write_page(table, Path(args.page), Path(args.figure), margins,
-                                ablated=fidelity.read_ablations(args.source),
+                                ablated=fidelity.mc_ablations(tables),
                                 replayed=replayed(args.source, args.against),
-                                ablated_rows=fidelity.read_ablation_rows(args.source))
+                                ablated_rows=fidelity.row_ablations(tables))
             budgets = ", ".join(f"{fidelity.grid.label(t)} {len(s.budgets)} budget{'s' * (len(s.budgets) != 1)}"
                                 for t, s in table.items())
             print(f"{args.page}, {args.figure}: {budgets}")

@@ -280,6 +280,28 @@ def test_an_ablation_short_of_its_budget_is_read_at_its_largest_shared_budget_la
     assert fidelity.ablation_budget(table["mc"], fidelity.read_ablations(published)["long_horizon"]) == 100_000
 
 
+def test_ablations_are_paired_with_each_other_by_seed_in_the_order_they_are_listed(published, tmp_path):
+    """hopper_mass − hopper_ctrl_cost at 200k, seed by seed; a third at 100k only pairs there, interim."""
+    root = published / fidelity.ABLATIONS_DIR
+    for seed in range(5):
+        _published(root / "hopper_mass", "mc", seed, {100_000: (0.5, 0.5), 200_000: (0.90 + 0.02 * seed, 0.80)})
+        _published(root / "hopper_ctrl_cost", "mc", seed, {100_000: (0.4, 0.5), 200_000: (0.70, 0.75)})
+        _published(root / "long_horizon", "mc", seed, {100_000: (0.30 + 0.01 * seed, 0.45)})
+    text = "\n".join(fidelity.ablation_pair_lines(fidelity.read_ablations(published)))
+    assert "| hopper_mass − hopper_ctrl_cost | 200k | 5 | 94.0 [" in text                 # 90-98 % minus 70 %
+    assert "| 70.0 [70.0, 70.0] | +24.0 [" in text and "| +0.050 [0.050, 0.050] |" in text
+    assert "| hopper_mass − long_horizon | 100k (interim) | 5 | 50.0 [50.0, 50.0] | 32.0 [" in text
+    assert "| hopper_ctrl_cost − long_horizon | 100k (interim) | 5 |" in text and "| +8.0 [" in text
+    assert "long_horizon −" not in text                                              # each pair once
+    page = tmp_path / "fidelity.md"
+    page.write_text(f"{fidelity.BEGIN}\n{fidelity.END}\n")
+    runner.main(["page", "--from", str(published), "--page", str(page), "--figure", str(tmp_path / "f.png")])
+    assert text in page.read_text()
+    shutil.rmtree(root / "hopper_ctrl_cost")
+    shutil.rmtree(root / "long_horizon")
+    assert fidelity.ablation_pair_lines(fidelity.read_ablations(published)) == []     # one ablation: no pair
+
+
 def test_an_ablation_trained_for_the_whole_row_is_drawn_beside_the_paper_and_our_default(published, tmp_path):
     """hopper_mass's MO and FI300 (ROW_ABLATIONS): its row at 200k against the paper's, paired with ours."""
     ablated = published / fidelity.ABLATIONS_DIR / "hopper_mass"

@@ -1,8 +1,9 @@
 """The study's headline row beside the paper (docs/fidelity.md), from published evaluations.
 
     table = read(dest)         # {controller: budgets_at.Series} of the runs muscoord.publish wrote
-    ablated = read_ablations(dest)    # {ablation: Series} of MC with one choice changed (ABLATIONS)
-    rows = read_ablation_rows(dest)   # {ablation: {controller: Series}}: the whole row with it (ROW_ABLATIONS)
+    tables = read_ablation_tables(dest)   # {ablation: {controller: Series}}, one choice changed (ABLATIONS)
+    ablated = mc_ablations(tables)        # {ablation: Series} of MC with it
+    rows = row_ablations(tables)          # the whole row with it, where trained (ROW_ABLATIONS)
     write_page(table, page, figure, ablated=ablated, ablated_rows=rows)   # the generated block of docs/fidelity.md, its figure
 
 The page counts a budget once every published seed of the controller has its full evaluation
@@ -92,25 +93,37 @@ def read(dest: str | Path) -> dict[str, Series]:
     return {t: table[t] for t in sorted(table, key=grid.controller_key)}
 
 
-def read_ablations(dest: str | Path) -> dict[str, Series]:
-    """{ablation name: its MC Series} for every ABLATIONS entry published below `dest`/ablations/."""
+def read_ablation_tables(dest: str | Path) -> dict[str, dict[str, Series]]:
+    """{ablation name: {controller tag: Series}} for every ABLATIONS entry published below
+    `dest`/ablations/, each folder read once; `mc_ablations` and `row_ablations` pick the page's views."""
     out = {}
     for name in ABLATIONS:
         folder = Path(dest) / ABLATIONS_DIR / name
-        if folder.is_dir() and any(folder.rglob(CONFIG)) and "mc" in (found := read(folder)):
-            out[name] = found["mc"]
+        if folder.is_dir() and any(folder.rglob(CONFIG)):
+            out[name] = read(folder)
     return out
+
+
+def mc_ablations(tables: dict[str, dict[str, Series]]) -> dict[str, Series]:
+    """{ablation name: its MC Series} (`tables`: read_ablation_tables)."""
+    return {name: found["mc"] for name, found in tables.items() if "mc" in found}
+
+
+def row_ablations(tables: dict[str, dict[str, Series]]) -> dict[str, dict[str, Series]]:
+    """The ROW_ABLATIONS entries of `tables` (read_ablation_tables) that have a controller other than MC
+    published (MC alone is `mc_ablations`' table)."""
+    return {name: tables[name] for name in ROW_ABLATIONS if name in tables and set(tables[name]) - {"mc"}}
+
+
+def read_ablations(dest: str | Path) -> dict[str, Series]:
+    """{ablation name: its MC Series} for every ABLATIONS entry published below `dest`/ablations/."""
+    return mc_ablations(read_ablation_tables(dest))
 
 
 def read_ablation_rows(dest: str | Path) -> dict[str, dict[str, Series]]:
     """{ablation name: {controller tag: Series}} for every ROW_ABLATIONS entry below `dest`/ablations/
-    that has a controller other than MC published (MC alone is `read_ablations`' table)."""
-    out = {}
-    for name in ROW_ABLATIONS:
-        folder = Path(dest) / ABLATIONS_DIR / name
-        if folder.is_dir() and any(folder.rglob(CONFIG)) and set(found := read(folder)) - {"mc"}:
-            out[name] = found
-    return out
+    that has a controller other than MC published."""
+    return row_ablations(read_ablation_tables(dest))
 
 
 def paired_difference(baseline: Series, ablated: Series, frames: int, metric: str):
@@ -153,6 +166,34 @@ def ablation_lines(baseline: Series | None, ablated: dict[str, Series], frames: 
                      f"{show(base['normalized_return'], 3)} | "
                      f"{show(s.stat(at, 'normalized_return'), 3)} | {show(d['normalized_return'], 3, signed=True)} |")
     return lines
+
+
+def ablation_pair_lines(ablated: dict[str, Series], frames: int = ABLATION_FRAMES) -> list[str]:
+    """The ablations against each other (`ablated`: read_ablations, MC with one change each): per pair, in
+    ABLATIONS' order, the first minus the second at `frames` (or, labelled interim, at the largest budget
+    below it that both have whole), paired by seed; [] where no two ablations share a budget."""
+    names = [n for n in ABLATIONS if n in ablated]
+    rows = []
+    for i, first in enumerate(names):
+        for second in names[i + 1:]:
+            a, b = ablated[first], ablated[second]
+            shared = [x for x in a.budgets if x <= frames and x in b.values]
+            if not shared:
+                continue
+            at = max(shared)
+            d = {m: paired_difference(b, a, at, m) for m in SHOWN}
+            if d["success"] is None:
+                continue
+            label = frames_label(at) + ("" if at == frames else " (interim)")
+            rows.append(f"| {first} − {second} | {label} | {d['success'].n} | "
+                        f"{show(a.stat(at, 'success'), 1)} | {show(b.stat(at, 'success'), 1)} | "
+                        f"{show(d['success'], 1, signed=True)} | {show(d['normalized_return'], 3, signed=True)} |")
+    if not rows:
+        return []
+    return ["**The ablations against each other**: MC with one change minus MC with another, paired by seed, "
+            "mean [95 % seed-bootstrap CI].", "",
+            "| difference | frames | n paired | first's success (%) | second's success (%) | Δ success (pp) | "
+            "Δ return |", "|---|---|---|---|---|---|---|"] + rows + [""]
 
 
 def ablation_row_lines(table: dict[str, Series], rows: dict[str, dict[str, Series]],
@@ -286,6 +327,7 @@ def block(table: dict[str, Series], margins: Margins = Margins(), figure_link: s
               "until an ablation gets there, an interim reading at its largest budget that MC has too, labelled "
               "*interim*. Δ: ablated − MC, paired by seed, mean [95 % seed-bootstrap CI].", ""]
     lines += ablation_lines(table.get("mc"), ablated or {}) + [""]
+    lines += ablation_pair_lines(ablated or {})
     lines += ablation_row_lines(table, ablated_rows or {})
     lines += ["### Conclusion (computed)", ""] + conclusion(table, margins) + ["", END]
     return "\n".join(lines)
