@@ -37,6 +37,9 @@ eval:
   episodes: 10              # deterministic episodes per periodic evaluation (batched)
   final_episodes: 100       # episodes of the final evaluation (docs/experiment.md §8)
   final_stochastic: true    # also evaluate the stochastic policy on the same terrains (noise robustness)
+  num_threads: null         # torch threads of every evaluation (periodic, budgets, final; runners.evaluate too); null:
+                            # algo.num_threads'. The actor's matmuls round with the thread count, training's do not
+                            # (muscoord/threads.py): algo.num_threads=2 eval.num_threads=1 computes what 1 thread does
   seed_offset: 1000000      # eval terrain seeds: offset + 4 seed + 0..3 (muscoord.evaluation.eval_seeds); seeds stay below it
   at_frames: null           # budgets of a full evaluation (the final one's terrains, final_episodes, deterministic and
                             # stochastic) into results_at/<frames>.json, e.g. [25000,50000,100000]; null: [total_frames].

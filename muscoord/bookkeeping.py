@@ -35,6 +35,7 @@ from muscoord.evaluation import evaluate, scalars, write_episodes
 from muscoord.loggers import close_logger, make_logger
 from muscoord.metrics import MetricsFile
 from muscoord.provenance import provenance
+from muscoord.threads import eval_threads, torch_threads
 from muscoord.checks import budgets
 from muscoord.rundir import (CHECKPOINT, EPISODES, METRICS, RESULTS, RESULTS_AT, RunFolder,
                               set_aside_for_extension, write_json_atomic)
@@ -278,12 +279,12 @@ def full_evaluation(folder: RunFolder, policy, eval_env, final_seed: int, result
     `policy` on the run's fresh terrains (`final_seed`), eval.final_episodes of them,
     deterministic and, with eval.final_stochastic, sampled. `results`: the run's identity,
     completed here. `rng_seed`: the sampled actions draw from torch's generator seeded so,
-    forked, so that training's random streams do not move."""
+    forked, so that training's random streams do not move. On `eval_threads(cfg)` torch threads."""
     cfg = folder.cfg
 
     def evaluation(deterministic: bool) -> dict:
         eval_env.set_seed(final_seed)
-        with torch.random.fork_rng(enabled=rng_seed is not None):
+        with torch_threads(eval_threads(cfg)), torch.random.fork_rng(enabled=rng_seed is not None):
             if rng_seed is not None:
                 torch.manual_seed(rng_seed)
             return evaluate(policy, eval_env, int(cfg.eval.final_episodes), deterministic=deterministic)

@@ -23,6 +23,8 @@ import time
 
 import torch
 
+from muscoord.threads import torch_threads
+
 NATIVE_BF16_FLAGS = ("avx512_bf16", "amx_bf16")  # either: bf16 matmuls in hardware (x86)
 FLAGS = ("avx512f", *NATIVE_BF16_FLAGS)
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
@@ -68,9 +70,7 @@ def cpu_info(path: str = "/proc/cpuinfo") -> dict:
 def matmul_peak(precision: str, threads: int, size: int = 256, seconds: float = 1.0) -> float:
     """GFLOP/s of a size x size x size `torch.matmul` (2 size³ FLOPs) in `precision` ("fp32" or
     "bf16" tensors) on `threads` torch threads: the best of chunks of ~seconds/20 over `seconds`."""
-    saved = torch.get_num_threads()
-    torch.set_num_threads(int(threads))
-    try:
+    with torch_threads(int(threads)):
         g = torch.Generator().manual_seed(0)
         a, b = (torch.randn(size, size, generator=g).to(DTYPES[precision]) for _ in range(2))
         out = torch.empty(size, size, dtype=DTYPES[precision])
@@ -89,8 +89,6 @@ def matmul_peak(precision: str, threads: int, size: int = 256, seconds: float = 
             best = min(best, (clock() - t0) / chunk)
             if clock() >= end:
                 break
-    finally:
-        torch.set_num_threads(saved)
     return 2 * size ** 3 / best / 1e9
 
 

@@ -55,6 +55,7 @@ log = logging.getLogger(RUN_LOG)
 
 # Keys a run may change on resume: they do not change what is learnt.
 RESUMABLE_KEYS = ("resume", "progress", "device", "logger", "eval.final_episodes", "eval.final_stochastic", "hydra",
+                  "eval.num_threads",  # torch threads of the evaluations: their last digits, not what is learnt
                   # how the update is computed, not what: same maths up to rounding
                   "algo.fast_loss", "algo.fused_adam", "algo.num_threads", "algo.compile",
                   "algo.compile_mode", "algo.cudagraphs", "algo.cuda_graphs",

@@ -13,8 +13,8 @@ monoarticular stiffness, a constant command (muscoord.policies.stand_still_polic
 <run dir>/evaluation_stand.json); either records trained_frames 0. Beside the table's scores it
 gives what the learner maximises, the discounted return from the start state with the run's γ
 (`discounted_return_mean`).
-It computes as the run's own full evaluations did: torch on the run's `algo.num_threads`
-(the actor's matmuls round differently with the thread count) and sampled actions drawn from
+It computes as the run's own full evaluations did: torch on the run's evaluation threads
+(`eval.num_threads`, else `algo.num_threads`: the actor's matmuls round differently with the thread count) and sampled actions drawn from
 torch's generator seeded with the run's seed, so `seed=<the run's final seed>
 episodes=<eval.final_episodes>` gives again, on a CPU of the same instruction set, every row
 of the run's results_at/<frames>.episodes.csv for a policy saved at <frames>.
@@ -26,7 +26,6 @@ from __future__ import annotations
 import json
 import os
 import sys
-from contextlib import contextmanager
 from pathlib import Path
 
 import torch
@@ -37,6 +36,7 @@ from muscoord.make import TERRAINS, build_env
 from muscoord.checks import identity
 from muscoord.policies import load_policy, random_policy, stand_still_policy  # a run of either learner (algo=sac or sb3_sac)
 from muscoord.rundir import write_json_atomic
+from muscoord.threads import eval_threads, torch_threads
 from runners._args import parse_key_values
 
 USAGE = __doc__
@@ -70,19 +70,6 @@ def whole_number(key: str, value) -> int:
         raise ConfigError(f"{key} must be a whole number, got {value!r}; e.g. {key}=3") from None
 
 
-@contextmanager
-def run_threads(cfg):
-    """Within it, torch's intra-op threads as the run's training set them (`algo.num_threads`,
-    where given); the count before is restored after."""
-    before, threads = torch.get_num_threads(), cfg.algo.get("num_threads", None)
-    if threads:  # null (or 0): runners.train divided the cores among its jobs; torch's default here
-        torch.set_num_threads(int(threads))
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
 def main(argv=None) -> dict:
     try:
         args = parse_key_values(sys.argv[1:] if argv is None else argv, ALLOWED, USAGE)
@@ -110,7 +97,7 @@ def main(argv=None) -> dict:
     if which != "trained":
         policy = {"random": random_policy, "stand": stand_still_policy}[which](env)
     gamma = float(cfg.algo.gamma)
-    with run_threads(cfg), torch.random.fork_rng():  # sampled actions as the run's full evaluations draw them
+    with torch_threads(eval_threads(cfg)), torch.random.fork_rng():  # sampled actions as the run's full evaluations draw them
         torch.manual_seed(int(cfg.seed))
         result = evaluate(policy, env, episodes, deterministic=not stochastic, gamma=gamma)
     out = {**identity(cfg), **scalars(result),

@@ -8,17 +8,18 @@
     python -m runners.fidelity page --name fidelity2                  # docs/data/fidelity2 -> docs/fidelity2.md
     python -m runners.fidelity replay --name fidelity2                # does it repeat the first run? exit 0 / 1
 
-`train RUNS [--dry-run]` runs experiment=fidelity into RUNS as two chains of
-`runners.train` at the lowest priority (nice 19), one torch thread each, in PRECISION: MC to 1M
-frames, then the ablation `long_horizon`; the ablations `hopper_mass` and `hopper_ctrl_cost`, MO
-and FI300 with Hopper's masses (the whole row of `hopper_mass`), MO and FI300 to 300k, then MO
-and FI300 on to 1M (an extension). The ablations
+`train RUNS [--dry-run]` runs experiment=fidelity into RUNS as chains of `runners.train` at the
+lowest priority (nice 19), in PRECISION, stage after stage (`stages`): first MC to 1M frames
+alone, on both cores (trained on 2 torch threads, evaluated on 1: what one thread computes);
+then, one torch thread each, side by side, the ablation `long_horizon` and the ablations
+`hopper_mass` and `hopper_ctrl_cost` again; and MO and FI300 with Hopper's masses (the whole row of
+`hopper_mass`), MO and FI300 to 300k, then MO and FI300 on to 1M (an extension). The ablations
 (muscoord.report.fidelity.ABLATIONS) run 200k frames each into RUNS_ablations/<name>: a
 sibling, so that no report of RUNS mixes them with MC's own runs. It trains or resumes every pack
 where it stopped, so the same command goes on after any stop; each chain's output is
 appended to RUNS.<chain>.log. SIGTERM or SIGINT is passed to the trainings (they checkpoint).
 
-`status RUNS [--name NAME]` prints, per chain and step, its runs' counts (done, partial, pending), the
+`status RUNS [--name NAME]` prints, per stage, chain and step, its runs' counts (done, partial, pending), the
 frames its partial runs reached and, from the slowest one's metrics.csv, its pace over its last
 5,000 frames and the hours to its next full evaluation and to the step's total, from the
 folders alone (runners.grid's look, nothing run); then, for a run published as NAME (default
@@ -101,45 +102,47 @@ def ablation_runs(runs: Path) -> Path:
     return runs.parent / f"{runs.name}_ablations"
 
 
-# The plan of the second run (2026-12-24, after the first run's folders were lost with its machine at
-# MC's 834k; docs/fidelity.md): the open work first. On one core MC to 1M; on the other the two
-# ablations not yet measured, then MO and FI300 to 300k (the first run's 300k is published), then
-# long_horizon again (the first run measured it at 200k), then MO and FI300 on to 1M.
-ABLATIONS_FIRST = ("hopper_mass", "hopper_ctrl_cost")   # before MO and FI300's 300k
-ABLATIONS_LATER = ("long_horizon",)                     # after MC's 1M, on MC's core (it idles then)
-# Then (added 2026-12-24, when hopper_mass's MC walked at 50-100 % success in its periodic evaluations from 120k):
-# MO and FI300 with each of fidelity.ROW_ABLATIONS, 200k, into the ablation's folder: does the change
-# reproduce the whole row or lift every controller? Right after ABLATIONS_FIRST, before MO and FI300's
-# 300k, which repeat the first run's published 300k. And ABLATIONS_LATER moved onto MC's chain, after
-# its 1M: MC's core would idle for about 35 h while the other chain works (measured 2026-12-24).
+# The plan of the second run. 2026-12-24, after the first run's folders were lost with its machine at
+# MC's 834k (docs/fidelity.md): MC to 1M on one core; on the other the two ablations the first run had
+# not measured, hopper_mass's whole row, MO and FI300 to 300k, then on to 1M. 2026-12-25, after the
+# second run's folders were lost too, at MC's 583k (published to 500k, the ablations at 200k): MC
+# alone first, on both cores (MC_THREADS), since MC's 1M is what the study lacks; then everything
+# else on one core each. The ablations published from the lost folders run again last (they replay).
+ABLATIONS_LATER = ("long_horizon",)                     # after MC's 1M, on MC's core
+ABLATIONS_AGAIN = ("hopper_mass", "hopper_ctrl_cost")   # published at 200k (2026-12-24/25): then, again
+# MC's training on 2 threads, its evaluations on 1 (muscoord/threads.py): every number as on 1 thread,
+# 1.5x faster on 2 cores (a pack of 5, 3,000 frames, metrics.csv and results_at/ compared: 2026-12-25)
+MC_THREADS = ("algo.num_threads=2", "eval.num_threads=1")
 # The precision every chain trains in (algo.precision), set by the bf16 learning verdict
 # (docs/training.md, The bf16 learning verdict): a run keeps it on any machine (precision.json).
 PRECISION = "fp32"
 
 
-def chains(runs: Path) -> dict[str, list[list[str]]]:
-    """{chain name: its runners.train commands, run one after another}: the fidelity run's plan.
-    "mc": MC to 1M, then ABLATIONS_LATER. "mo_fi300": ABLATIONS_FIRST (200k each, about 3.7
-    core-hours each in fp32 on the Zen 5 EPYC), MO and FI300 with each of fidelity.ROW_ABLATIONS
-    (200k), MO and FI300 to 300k, MO and FI300 on to 1M (an extension)."""
+def stages(runs: Path) -> list[dict[str, list[list[str]]]]:
+    """The fidelity run's plan: stages one after another, each {chain name: its runners.train
+    commands, run one after another}, its chains side by side. 1: "mc": MC to 1M on both cores
+    (MC_THREADS). 2, once MC has its 1M: "mc": ABLATIONS_LATER, then ABLATIONS_AGAIN (200k each,
+    about 3.7 core-hours each in fp32 on the Zen 5 EPYC); "mo_fi300": MO and FI300 with each of
+    fidelity.ROW_ABLATIONS (200k), MO and FI300 to 300k, MO and FI300 on to 1M (an extension)."""
     train = [sys.executable, "-m", "runners.train", "-m", "experiment=fidelity"]
-    common = ["logger=none", "progress=false", "algo.num_threads=1", f"algo.precision={PRECISION}"]
+    quiet = ["logger=none", "progress=false", f"algo.precision={PRECISION}"]
+    common = quiet + ["algo.num_threads=1"]
     ablations = {name: train + ["controller=mc", f"total_frames={fidelity.ABLATION_FRAMES}", *overrides] + common
                  + [f"hydra.sweep.dir={ablation_runs(runs) / name}"]
                  for name, (overrides, _) in fidelity.ABLATIONS.items()}
     rows = [train + ["controller=mo,fi300", f"total_frames={fidelity.ABLATION_FRAMES}",
                      *fidelity.ABLATIONS[name][0]] + common + [f"hydra.sweep.dir={ablation_runs(runs) / name}"]
             for name in fidelity.ROW_ABLATIONS]
-    common = common + [f"hydra.sweep.dir={runs}"]
-    return {"mc": [train + ["controller=mc"] + common, *(ablations[name] for name in ABLATIONS_LATER)],
-            "mo_fi300": [*(ablations[name] for name in ABLATIONS_FIRST), *rows,
-                         train + ["controller=mo,fi300", "total_frames=300000"] + common,
-                         train + ["controller=mo,fi300"] + common]}
+    sweep = [f"hydra.sweep.dir={runs}"]
+    return [{"mc": [train + ["controller=mc"] + quiet + list(MC_THREADS) + sweep]},
+            {"mc": [ablations[name] for name in ABLATIONS_LATER + ABLATIONS_AGAIN],
+             "mo_fi300": [*rows, train + ["controller=mo,fi300", "total_frames=300000"] + common + sweep,
+                          train + ["controller=mo,fi300"] + common + sweep]}]
 
 
 def step_status(command: list[str]) -> str:
     """'<the step's overrides>: N runs: d done, p partial (at f1-f2 frames; its pace and when its
-    next budgets come), q pending' of one chain command (`chains`), read from its run folders as
+    next budgets come), q pending' of one chain command (`stages`), read from its run folders as
     runners.grid reads them."""
     from runners.grid import status, tally
 
@@ -153,7 +156,7 @@ def step_status(command: list[str]) -> str:
     partial = sorted(((int(s.split()[1]), r) for s, r in zip(states, runs) if s.startswith("partial")),
                      key=lambda pair: pair[0])
     count = tally(states)
-    shown = [o for o in overrides if o.split("=")[0] not in ("logger", "progress", "algo.num_threads")]
+    shown = [o for o in overrides if o.split("=")[0] not in ("logger", "progress", "algo.num_threads", "eval.num_threads")]
     at_frames = ""
     if partial:
         first, last = partial[0][0], partial[-1][0]
@@ -214,8 +217,9 @@ def eta(folder: Path, frames: int, total: int | None) -> str:
 
 
 def run_chains(runs: Path) -> int:
-    """Run `chains(runs)` side by side at nice 19 (and, started by `setsid`, its session's scheduling
-    group at nice 19 too: muscoord.priority); the largest exit code of the commands run."""
+    """Run `stages(runs)` at nice 19 (and, started by `setsid`, its session's scheduling group at
+    nice 19 too: muscoord.priority): a stage's chains side by side, the next stage once every
+    command of this one exited 0; the largest exit code of the commands run."""
     runs.mkdir(parents=True, exist_ok=True)
     lower_session_priority()
     children: list[subprocess.Popen] = []
@@ -242,11 +246,14 @@ def run_chains(runs: Path) -> int:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
-    threads = [threading.Thread(target=chain, args=item) for item in chains(runs).items()]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
+    for stage in stages(runs):
+        threads = [threading.Thread(target=chain, args=item) for item in stage.items()]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        if stopping.is_set() or any(codes):
+            break
     return max(codes, default=0)
 
 
@@ -254,7 +261,7 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m runners.fidelity", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
-    trn = sub.add_parser("train", help="start or resume the fidelity run: two chains of runners.train at nice 19")
+    trn = sub.add_parser("train", help="start or resume the fidelity run: its stages of runners.train chains at nice 19")
     trn.add_argument("runs", help="the sweep folder, outside the work tree (e.g. $HOME/muscoord-runs/fidelity)")
     trn.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     sta = sub.add_parser("status", help="how far each step of each chain got (from the run folders), and "
@@ -295,16 +302,18 @@ def main(argv=None) -> None:
         if args.command == "train":
             runs = Path(args.runs).expanduser().resolve()
             if args.dry_run:
-                for name, commands in chains(runs).items():
-                    for command in commands:
-                        print(f"{name}: " + " ".join(command[1:]))
+                for k, stage in enumerate(stages(runs), 1):
+                    for name, commands in stage.items():
+                        for command in commands:
+                            print(f"{k} {name}: " + " ".join(command[1:]))
                 return
             sys.exit(run_chains(runs))
         if args.command == "status":
             runs = Path(args.runs).expanduser().resolve()
-            for name, commands in chains(runs).items():
-                for i, command in enumerate(commands, 1):
-                    print(f"{name} {i}/{len(commands)}: {step_status(command)}", flush=True)
+            for k, stage in enumerate(stages(runs), 1):
+                for name, commands in stage.items():
+                    for i, command in enumerate(commands, 1):
+                        print(f"stage {k}, {name} {i}/{len(commands)}: {step_status(command)}", flush=True)
             name = args.name or (runs.name if runs.name in RUN_NAMES else None)
             if name is not None:
                 print(publish_status(runs, ROOT / "docs" / "data" / published_name(name)), flush=True)

@@ -330,30 +330,32 @@ def test_an_ablation_trained_for_the_whole_row_is_drawn_beside_the_paper_and_our
     assert "The row with" not in page.read_text()
 
 
-def test_train_plans_the_open_work_first_each_ablation_once_and_outside_the_sweep(tmp_path, capsys):
+def test_train_plans_mc_alone_on_both_cores_first_then_each_ablation_once_outside_the_sweep(tmp_path, capsys):
     runs = tmp_path / "fidelity"
     runner.main(["train", str(runs), "--dry-run"])
     lines = capsys.readouterr().out.splitlines()
-    first = [line for line in lines if line.startswith("mc: ")]
-    second = [line for line in lines if line.startswith("mo_fi300: ")]
-    assert "controller=mc " in first[0] and "total_frames" not in first[0]                      # MC to 1M first
-    assert len(first) == 1 + len(runner.ABLATIONS_LATER)                                        # then the later ones
+    assert lines[0] == (f"1 mc: -m runners.train -m experiment=fidelity controller=mc logger=none progress=false "
+                        f"algo.precision={runner.PRECISION} algo.num_threads=2 eval.num_threads=1 "
+                        f"hydra.sweep.dir={runs}")                                              # stage 1: MC to 1M alone
+    assert not any(line.startswith("1 ") for line in lines[1:])
+    first = [line for line in lines if line.startswith("2 mc: ")]
+    second = [line for line in lines if line.startswith("2 mo_fi300: ")]
+    assert len(lines) == 1 + len(first) + len(second)
     assert all(f"algo.precision={runner.PRECISION} " in line for line in lines)                 # one precision
-    assert set(runner.ABLATIONS_FIRST + runner.ABLATIONS_LATER) == set(fidelity.ABLATIONS)       # each ablation once
-    n, k = len(runner.ABLATIONS_FIRST), len(fidelity.ROW_ABLATIONS)
-    assert "task.density=1000" in second[0]                                                     # hopper_mass first
-    for line, name in zip(second[n:n + k], fidelity.ROW_ABLATIONS):                             # then its whole row
+    assert all("algo.num_threads=1 " in line for line in first + second)                        # one core each
+    assert runner.ABLATIONS_LATER + runner.ABLATIONS_AGAIN == tuple(
+        line.rsplit("/", 1)[1] for line in first)                                               # long_horizon first
+    assert set(runner.ABLATIONS_LATER + runner.ABLATIONS_AGAIN) == set(fidelity.ABLATIONS)       # each ablation once
+    for line, name in zip(first, runner.ABLATIONS_LATER + runner.ABLATIONS_AGAIN):
+        assert line.endswith(f"hydra.sweep.dir={tmp_path / 'fidelity_ablations' / name}")
+        assert "controller=mc total_frames=200000 " + " ".join(fidelity.ABLATIONS[name][0]) in line
+    k = len(fidelity.ROW_ABLATIONS)
+    for line, name in zip(second[:k], fidelity.ROW_ABLATIONS):                                  # hopper_mass's whole row
         assert ("controller=mo,fi300 total_frames=200000 " + " ".join(fidelity.ABLATIONS[name][0]) in line
                 and line.endswith(f"hydra.sweep.dir={tmp_path / 'fidelity_ablations' / name}"))
-    assert "controller=mo,fi300 total_frames=300000" in second[n + k]                           # then MO and FI300 to 300k
+    assert "controller=mo,fi300 total_frames=300000" in second[k]                               # then MO and FI300 to 300k
     assert "controller=mo,fi300" in second[-1] and "total_frames" not in second[-1]             # last: on to 1M
-    assert len(second) == n + k + 2
-    planned = second[:n] + first[1:]
-    assert len(planned) == len(fidelity.ABLATIONS) == 3
-    for name, (overrides, _) in fidelity.ABLATIONS.items():
-        mine = [line for line in planned if line.endswith(f"hydra.sweep.dir={tmp_path / 'fidelity_ablations' / name}")]
-        assert len(mine) == 1
-        assert "controller=mc total_frames=200000 " + " ".join(overrides) in mine[0]
+    assert len(second) == k + 2
 
 
 def test_status_counts_each_step_of_each_chain_from_its_folders(tmp_path, capsys):
@@ -363,13 +365,14 @@ def test_status_counts_each_step_of_each_chain_from_its_folders(tmp_path, capsys
     (seed0 / "metrics.csv").write_text("frames,episodes\n500,1\n1234,2\n")
     runner.main(["status", str(runs)])
     lines = capsys.readouterr().out.splitlines()
-    assert [line.split(":")[0] for line in lines[:-1]] == ["mc 1/2", "mc 2/2"] + [f"mo_fi300 {i}/5" for i in range(1, 6)]
+    assert [line.split(":")[0] for line in lines[:-1]] == (["stage 1, mc 1/1"] + [f"stage 2, mc {i}/3" for i in (1, 2, 3)]
+                                                           + [f"stage 2, mo_fi300 {i}/3" for i in (1, 2, 3)])
     assert lines[-1] == "published: every finished budget is in docs/data/fidelity"   # nothing evaluated here
-    assert lines[0] == (f"mc 1/2: controller=mc algo.precision={runner.PRECISION} hydra.sweep.dir={runs}: 5 runs: "
-                        f"0 done, 1 partial (at 1,234 frames), 4 pending")
+    assert lines[0] == (f"stage 1, mc 1/1: controller=mc algo.precision={runner.PRECISION} hydra.sweep.dir={runs}: "
+                        f"5 runs: 0 done, 1 partial (at 1,234 frames), 4 pending")
     assert lines[1].endswith("long_horizon: 5 runs: 0 done, 0 partial, 5 pending") and "algo.c_nu=0.1" in lines[1]
     assert lines[2].endswith("hopper_mass: 5 runs: 0 done, 0 partial, 5 pending") and "task.density=1000" in lines[2]
-    assert lines[4].endswith(": 10 runs: 0 done, 0 partial, 10 pending")
+    assert lines[4].endswith(": 10 runs: 0 done, 0 partial, 10 pending") and "task.density=1000" in lines[4]
 
 
 def test_status_names_the_finished_budgets_not_yet_published(tiny_run, tmp_path):
@@ -458,7 +461,8 @@ def test_experiment_fidelity_composes_and_passes_the_sweep_check():
 
 
 def test_train_runs_two_chains_in_order_and_passes_sigterm_on(tmp_path, monkeypatch):
-    """`runners.fidelity train`: chains side by side, a chain's commands one after another, SIGTERM to the children."""
+    """`runners.fidelity train`: chains side by side, a chain's commands one after another, SIGTERM to the
+    children, and no later stage after a stop."""
     import signal
     import threading
     import time
@@ -466,9 +470,11 @@ def test_train_runs_two_chains_in_order_and_passes_sigterm_on(tmp_path, monkeypa
     ready, later = tmp_path / "ready", tmp_path / "b2"
     waits = ("import signal, sys, time; signal.signal(signal.SIGTERM, lambda *a: sys.exit(3)); "
              f"open({str(ready)!r}, 'w').close(); time.sleep(60)")
-    monkeypatch.setattr(runner, "chains", lambda runs: {
+    never = tmp_path / "stage2"
+    monkeypatch.setattr(runner, "stages", lambda runs: [{
         "a": [[sys.executable, "-c", waits]],
-        "b": [[sys.executable, "-c", "print('b1')"], [sys.executable, "-c", f"open({str(later)!r}, 'w').close()"]]})
+        "b": [[sys.executable, "-c", "print('b1')"], [sys.executable, "-c", f"open({str(later)!r}, 'w').close()"]]},
+        {"c": [[sys.executable, "-c", f"open({str(never)!r}, 'w').close()"]]}])
     lowered = []
     monkeypatch.setattr(runner, "lower_session_priority", lambda: lowered.append(True))  # not this test's group
     previous = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
@@ -491,3 +497,21 @@ def test_train_runs_two_chains_in_order_and_passes_sigterm_on(tmp_path, monkeypa
     assert later.exists()                                      # chain b ran its second command after its first
     assert (tmp_path / "runs.b.log").read_text().strip() == "b1"
     assert lowered == [True]                                   # the session's group asked for nice 19 once
+    assert not never.exists()                                  # stopped: the next stage did not start
+
+
+def test_train_starts_a_stage_once_the_one_before_ended_well_and_none_after_a_failure(tmp_path, monkeypatch):
+    """Stage 2's command finds stage 1's slow command's file (exit 0, else 5); a failed command (exit 4)
+    ends the plan: its stage's other chains finish, no later stage starts."""
+    monkeypatch.setattr(runner, "lower_session_priority", lambda: True)
+    slow, after = tmp_path / "slow", tmp_path / "after"
+    write = "import time; time.sleep(0.5); open({!r}, 'w').close()"
+    check = f"import os, sys; sys.exit(0 if os.path.exists({str(slow)!r}) else 5)"
+    monkeypatch.setattr(runner, "stages", lambda runs: [
+        {"a": [[sys.executable, "-c", write.format(str(slow))]], "b": [[sys.executable, "-c", "pass"]]},
+        {"c": [[sys.executable, "-c", check]]}])
+    assert runner.run_chains(tmp_path / "runs") == 0
+    monkeypatch.setattr(runner, "stages", lambda runs: [
+        {"a": [[sys.executable, "-c", "import sys; sys.exit(4)"]], "b": [[sys.executable, "-c", "pass"]]},
+        {"c": [[sys.executable, "-c", f"open({str(after)!r}, 'w').close()"]]}])
+    assert runner.run_chains(tmp_path / "runs2") == 4 and not after.exists()

@@ -24,7 +24,7 @@ LAYERS = [
     ("learners", ["muscoord.learners", "muscoord.packed_sac", "muscoord.replay"]),
     ("the run's life", ["muscoord.rundir", "muscoord.bookkeeping", "muscoord.packing", "muscoord.checks"]),
     ("building blocks", ["muscoord.make", "muscoord.gym", "muscoord.evaluation", "muscoord.episode_terms", "muscoord.hardware", "muscoord.checkpoint",
-                         "muscoord.runlock", "muscoord.stopping", "muscoord.priority", "muscoord.metrics", "muscoord.loggers",
+                         "muscoord.runlock", "muscoord.stopping", "muscoord.priority", "muscoord.threads", "muscoord.metrics", "muscoord.loggers",
                          "muscoord.provenance", "muscoord (the package's __init__)"]),
     ("physics and views", ["muscoord.env", "muscoord.controllers", "muscoord.observations", "muscoord.muscles",
                            "muscoord.mirror", "muscoord.bodies", "muscoord.task", "muscoord.rendering"]),

@@ -49,6 +49,7 @@ from muscoord.packed_sac import LOSS_KEYS, PackedSAC
 from muscoord.replay import PackedReplay
 from muscoord.rundir import CHECKPOINT, RUN_LOG, RunFolder, working_for
 from muscoord.stopping import RunStopped, StopSignals
+from muscoord.threads import eval_threads, torch_threads
 
 NAME = "sac"
 log = logging.getLogger(RUN_LOG)
@@ -204,9 +205,9 @@ def after_step(pack: Pack, m: Member, stop: StopSignals) -> None:
 
 def periodic_evaluation(pack: Pack, m: Member) -> dict:
     """Member m's deterministic policy on its periodic evaluation terrains (`eval_seeds`),
-    eval.episodes of them; the final evaluation is bookkeeping.finish_run's."""
+    eval.episodes of them, on `eval_threads` torch threads; the final evaluation is bookkeeping.finish_run's."""
     pack.eval_env.set_seed(eval_seeds(m.seed, int(m.cfg.eval.seed_offset)).periodic)
-    with torch.random.fork_rng():  # whatever it draws, from the member's seed alone
+    with torch_threads(eval_threads(m.cfg)), torch.random.fork_rng():  # whatever it draws, from the member's seed alone
         torch.manual_seed(m.seed)
         return evaluate(pack.sac.member_policy(m.index), pack.eval_env, int(m.cfg.eval.episodes))
 

@@ -41,6 +41,7 @@ from muscoord.make import build_env
 from muscoord.mirror import mirror_indices
 from muscoord.rundir import CHECKPOINT, RUN_LOG, RunFolder, TrainingError
 from muscoord.stopping import RunStopped, StopSignals
+from muscoord.threads import eval_threads, torch_threads
 
 try:  # the sb3 extra (stable-baselines3, gymnasium); without it `require_sb3` says what to install
     from stable_baselines3.common.buffers import ReplayBuffer as _ReplayBuffer
@@ -332,7 +333,8 @@ class _Steps:
 
     def _periodic_evaluation(self) -> dict:
         self.eval_env.set_seed(self.periodic_seed)  # the same evaluation terrains every time
-        return evaluate(sb3_policy(self.model), self.eval_env, int(self.record.cfg.eval.episodes))
+        with torch_threads(eval_threads(self.record.cfg)):
+            return evaluate(sb3_policy(self.model), self.eval_env, int(self.record.cfg.eval.episodes))
 
     def checkpoint(self) -> None:
         record, cfg = self.record, self.record.cfg
