@@ -23,13 +23,13 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-import torch
 from torch.profiler import ProfilerActivity, profile
 
 from muscoord.bench import machine
 from muscoord.bench.env import timed
 from muscoord.bench.learners import _algo_config, _packed_learner, _PackRun, train_config
 from muscoord.learners import packed
+from muscoord.threads import torch_threads
 
 MATMUL_OPS = {"aten::bmm", "aten::baddbmm", "aten::mm", "aten::addmm", "aten::matmul"}
 RANDOM_OPS = {"aten::normal_", "aten::randint", "aten::random_", "aten::uniform_", "aten::randn", "aten::rand"}
@@ -64,9 +64,7 @@ def profile_update(K: int = 5, precision: str = "fp32", threads: int = 1, update
     algo = _algo_config(**algo_overrides)
     sac, replay = _packed_learner(algo, K, precision, machine.OBS_DIM, machine.ACTION_DIM, fill, capacity=fill)
     batch = int(algo.batch_size)
-    saved = torch.get_num_threads()
-    torch.set_num_threads(threads)
-    try:
+    with torch_threads(threads):
         for _ in range(5):  # first-call paths
             sac.update(replay.sample(batch))
         wall = float("inf")
@@ -81,8 +79,6 @@ def profile_update(K: int = 5, precision: str = "fp32", threads: int = 1, update
             for _ in range(updates):
                 sac.update(replay.sample(batch))
             profiled = (time.perf_counter() - start) / updates
-    finally:
-        torch.set_num_threads(saved)
     parts = defaultdict(float)
     for event in prof.events():
         parts[_category(event)] += event.self_cpu_time_total / 1e3 / updates  # us -> ms per update
@@ -108,11 +104,9 @@ def profile_step(K: int = 5, threads: int = 1, frames: int = 100, warmup: int = 
     `learners.packed.learn` of every member), past a warm-up of `warmup` frames, each part
     timed by a wrapper; best of 3 rounds of `frames` steps."""
     cfg = train_config(warmup=warmup, total_frames=warmup + 4 * frames + 3, **algo_overrides)
-    saved = torch.get_num_threads()
-    torch.set_num_threads(threads)
     originals = packed.actions, packed.learn
     try:
-        with tempfile.TemporaryDirectory(prefix="muscoord-profile-") as root:
+        with torch_threads(threads), tempfile.TemporaryDirectory(prefix="muscoord-profile-") as root:
             run = _PackRun(cfg, K, Path(root))
             pack, spent = run.pack, run.spent  # run.spent["env"]: the env step (its wrapper)
             base = pack.env.base_env
@@ -137,7 +131,6 @@ def profile_step(K: int = 5, threads: int = 1, frames: int = 100, warmup: int = 
             env_threads = run.env_threads
     finally:
         packed.actions, packed.learn = originals
-        torch.set_num_threads(saved)
     return {"parts": best, "total_ms": sum(best.values()), "K": K, "threads": threads, "env_threads": env_threads}
 
 
