@@ -284,7 +284,8 @@ def main(argv=None) -> None:
     rep = sub.add_parser("replay", help="does the run replay the one it repeats? every shared budget, episode by "
                          "episode; exit 1 where a deterministic row differs")
     rep.add_argument("--name", default="fidelity2", help="the run's name (default fidelity2)")
-    rep.add_argument("--from", dest="source", default=None, help="its published folder (default docs/data/NAME)")
+    rep.add_argument("--from", dest="source", default=None, help="its published folder (default docs/data/NAME), or "
+                     "its run folders (RUNS: each budget a restarted run recomputed)")
     rep.add_argument("--against", default=None, help="the other's (default docs/data/<the run NAME repeats>)")
     defaults = Margins()
     page.add_argument("--margin-success", type=float, default=defaults.success, metavar="POINTS")

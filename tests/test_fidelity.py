@@ -515,3 +515,14 @@ def test_train_starts_a_stage_once_the_one_before_ended_well_and_none_after_a_fa
         {"a": [[sys.executable, "-c", "import sys; sys.exit(4)"]], "b": [[sys.executable, "-c", "pass"]]},
         {"c": [[sys.executable, "-c", f"open({str(after)!r}, 'w').close()"]]}])
     assert runner.run_chains(tmp_path / "runs2") == 4 and not after.exists()
+
+
+def test_replay_reads_a_run_folder_against_its_publication(tiny_run, tmp_path, capsys):
+    """`replay --from RUNS --against docs/data/NAME`: a run started again compares each budget it
+    recomputed, straight from its run folders, with the published one (2026-12-25)."""
+    root, _ = tiny_run
+    dest = tmp_path / "published"
+    publish(root, dest)
+    with pytest.raises(SystemExit) as stop:
+        runner.main(["replay", "--from", str(root), "--against", str(dest)])
+    assert stop.value.code == 0 and "Every shared budget (2) replays published." in capsys.readouterr().out
