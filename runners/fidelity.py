@@ -23,7 +23,8 @@ appended to RUNS.<chain>.log. SIGTERM or SIGINT is passed to the trainings (they
 frames its partial runs reached and, from the slowest one's metrics.csv, its pace over its last
 5,000 frames and the hours to its next full evaluation and to the step's total, from the
 folders alone (runners.grid's look, nothing run); then, for a run published as NAME (default
-the folder's name where it is one of RUN_NAMES), the finished budgets docs/data/NAME lacks.
+the folder's name where it is one of RUN_NAMES), the finished budgets docs/data/NAME lacks, and
+whether those it has are the published ones again (a run started again from frame 0).
 
 `publish RUNS [--name NAME] [--to DIR]` copies, per run below RUNS, its config.yaml, its full evaluations
 (results_at/<frames>.json and .episodes.csv) and its exported policy (policy.pt: the actor
@@ -180,6 +181,27 @@ def publish_status(runs: Path, dest: Path) -> str:
     return f"not yet published into {shown}: {what}; run `publish`"
 
 
+def recomputed_status(runs: Path, dest: Path) -> str | None:
+    """One line: whether the budgets RUNS evaluated that `dest` publishes too are the published ones,
+    episode by episode (`replay.compare`: a run started again from frame 0 recomputes them); None
+    where they share none."""
+    shown = dest.relative_to(ROOT) if dest.is_relative_to(ROOT) else dest
+    try:
+        found = replay.compare(dest, runs)
+    except ConfigError:  # nothing published there, or no run here yet
+        return None
+    except (OSError, ValueError, AttributeError, KeyError) as err:  # a config.yaml or episodes file unreadable
+        return f"recomputed budgets against {shown}: not compared ({type(err).__name__}: {str(err).splitlines()[0]})"
+    if not found:
+        return None
+    each = ", ".join(f"{r.group} {frames_label(r.frames)} "
+                     + (f"{r.same['deterministic']} of {r.rows['deterministic']}" if r.replays
+                        else "differs: " + (", ".join(r.differing) or "no rows"))
+                     for r in found)
+    verdict = "the published ones" if all(r.replays for r in found) else "NOT all the published ones"
+    return f"recomputed budgets against {shown}: {verdict} (deterministic rows the same: {each})"
+
+
 def pace(folder: Path, window: int = PACE_WINDOW) -> float | None:
     """Frames per second of the run over its last `window` frames of metrics.csv (its wall time
     carries on over resumes); None without two rows that far apart in wall time."""
@@ -317,7 +339,11 @@ def main(argv=None) -> None:
                         print(f"stage {k}, {name} {i}/{len(commands)}: {step_status(command)}", flush=True)
             name = args.name or (runs.name if runs.name in RUN_NAMES else None)
             if name is not None:
-                print(publish_status(runs, ROOT / "docs" / "data" / published_name(name)), flush=True)
+                dest = ROOT / "docs" / "data" / published_name(name)
+                print(publish_status(runs, dest), flush=True)
+                recomputed = recomputed_status(runs, dest)
+                if recomputed is not None:
+                    print(recomputed, flush=True)
             return
         if args.command == "publish":
             runs = Path(args.runs).expanduser()

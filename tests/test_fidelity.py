@@ -526,3 +526,23 @@ def test_replay_reads_a_run_folder_against_its_publication(tiny_run, tmp_path, c
     with pytest.raises(SystemExit) as stop:
         runner.main(["replay", "--from", str(root), "--against", str(dest)])
     assert stop.value.code == 0 and "Every shared budget (2) replays published." in capsys.readouterr().out
+
+
+def test_status_says_whether_the_recomputed_budgets_are_the_published_ones(tiny_run, tmp_path):
+    root, _ = tiny_run
+    runs, dest = tmp_path / "fidelity2", tmp_path / "published"
+    shutil.copytree(root, runs)
+    assert runner.recomputed_status(runs, dest) is None                         # nothing published yet
+    publish(runs, dest)
+    same = runner.recomputed_status(runs, dest)
+    assert same.startswith(f"recomputed budgets against {dest}: the published ones (deterministic rows the same: MC ")
+    assert same.count(" 2 of 2") == 2                                           # budgets 100 and 200, 2 episodes each
+    episodes = runs / "monoped" / "substituted" / "5hz" / "mc" / "seed0" / "results_at" / "200.episodes.csv"
+    rows = episodes.read_text().splitlines()
+    head, first = rows[0].split(","), rows[1].split(",")
+    first[head.index("return")] = "123.0"                                       # one deterministic episode differs
+    episodes.write_text("\n".join([rows[0], ",".join(first), *rows[2:]]) + "\n")
+    differs = runner.recomputed_status(runs, dest)
+    assert ": NOT all the published ones (" in differs and "differs: seed 0 (1 of 2)" in differs
+    (runs / "monoped" / "substituted" / "5hz" / "mc" / "seed0" / "config.yaml").write_text("seed: 0\n")  # unreadable as a run
+    assert runner.recomputed_status(runs, dest).startswith(f"recomputed budgets against {dest}: not compared (")
