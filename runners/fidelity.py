@@ -167,13 +167,18 @@ def step_status(command: list[str]) -> str:
             f"{count['pending']} pending")
 
 
+def shown_path(path: Path) -> Path:
+    """`path` relative to the repository where it lies inside it (how status lines name docs/data/...)."""
+    return path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
+
+
 def publish_status(runs: Path, dest: Path) -> str:
     """One line: the finished budgets of RUNS (and RUNS_ablations) that `dest` does not hold yet, or
     that it holds them all."""
     missing = {**unpublished(runs, dest),
                **{(f"{fidelity.ABLATIONS_DIR}/{k[0]}", k[1]): n
                   for k, n in unpublished(ablation_runs(runs), dest / fidelity.ABLATIONS_DIR).items()}}
-    shown = dest.relative_to(ROOT) if dest.is_relative_to(ROOT) else dest
+    shown = shown_path(dest)
     if not missing:
         return f"published: every finished budget is in {shown}"
     what = ", ".join(f"{group} {frames_label(frames)} ({n} run{'s' * (n != 1)})"
@@ -185,7 +190,7 @@ def recomputed_status(runs: Path, dest: Path) -> str | None:
     """One line: whether the budgets RUNS evaluated that `dest` publishes too are the published ones,
     episode by episode (`replay.compare`: a run started again from frame 0 recomputes them); None
     where they share none."""
-    shown = dest.relative_to(ROOT) if dest.is_relative_to(ROOT) else dest
+    shown = shown_path(dest)
     try:
         found = replay.compare(dest, runs)
     except ConfigError:  # nothing published there, or no run here yet
