@@ -32,11 +32,12 @@ alone, of its latest checkpoint where that is a budget it was evaluated at) into
 docs/data/NAME; NAME is fidelity, the first run, or fidelity2, RUN_NAMES), at the run's
 relative path, and RUNS_ablations into DIR/ablations; never a checkpoint; it refuses to delete
 a budget published before that the run has not evaluated (another run's). `page [--name NAME]
-[--from DIR] [--page FILE] [--figure PNG] [--against DIR]` rebuilds the generated block of docs/NAME.md (the
+[--from DIR] [--page FILE] [--figure PNG] [--against DIR] [--fill-from DIR]` rebuilds the generated block of docs/NAME.md (the
 paper's row beside ours at every whole budget, every seed, the settled flags, the ablations, the
 computed conclusion) and its figure docs/img/NAME.png from DIR alone, so a fresh clone rebuilds
 the page without the run folders; for a run that repeats another (REPLAYS: fidelity2 the first run)
-the page also carries the replay table. `replay [--name NAME] [--from DIR] [--against DIR]` prints
+the page also carries the replay table, and shows the other run's MO and FI300, labelled as its,
+while it has no whole budget of them (--fill-from: the conclusion then reads the whole row). `replay [--name NAME] [--from DIR] [--against DIR]` prints
 that table (muscoord.report.replay: every budget both published, deterministic and stochastic rows
 compared episode by episode) and exits 1 where a deterministic row differs. An exported policy scores as a run does:
 `python -m runners.evaluate run=docs/data/fidelity/monoped/substituted/5hz/mc/seed0 out=/tmp/e.json`.
@@ -308,6 +309,9 @@ def main(argv=None) -> None:
     page.add_argument("--against", default=None, help="the published run this one repeats, compared episode by "
                       "episode on the page (default docs/data/<the run NAME repeats>, where it repeats one: "
                       + ", ".join(f"{k} repeats {v}" for k, v in REPLAYS.items()) + ")")
+    page.add_argument("--fill-from", default=None, help="a published run whose MO, FI300 (any controller of the "
+                      "paper's row) the page shows, labelled as its, where this run has no whole budget of it "
+                      "(default: the run NAME repeats, as --against)")
     rep = sub.add_parser("replay", help="does the run replay the one it repeats? every shared budget, episode by "
                          "episode; exit 1 where a deterministic row differs")
     rep.add_argument("--name", default="fidelity2", help="the run's name (default fidelity2)")
@@ -323,7 +327,8 @@ def main(argv=None) -> None:
             name = published_name(args.name)
             defaults = {"to": ROOT / "docs" / "data" / name, "source": ROOT / "docs" / "data" / name,
                         "page": ROOT / "docs" / f"{name}.md", "figure": ROOT / "docs" / "img" / f"{name}.png",
-                        "against": ROOT / "docs" / "data" / REPLAYS[name] if name in REPLAYS else None}
+                        "against": ROOT / "docs" / "data" / REPLAYS[name] if name in REPLAYS else None,
+                        "fill_from": ROOT / "docs" / "data" / REPLAYS[name] if name in REPLAYS else None}
             for key, value in defaults.items():
                 if getattr(args, key, "absent") is None and value is not None:
                     setattr(args, key, str(value))
@@ -366,11 +371,15 @@ def main(argv=None) -> None:
         else:
             margins = Margins(args.margin_success, args.margin_return)
             table, tables = fidelity.read(args.source), fidelity.read_ablation_tables(args.source)
+            borrowed = {}
+            if args.fill_from is not None:
+                table, borrowed = fidelity.fill(table, fidelity.read(args.fill_from),
+                                                short_name(Path(args.fill_from).name))
             fidelity.write_page(table, Path(args.page), Path(args.figure), margins,
                                 ablated=fidelity.mc_ablations(tables),
                                 replayed=replayed(args.source, args.against),
-                                ablated_rows=fidelity.row_ablations(tables))
-            budgets = ", ".join(f"{fidelity.grid.label(t)} {len(s.budgets)} budget{'s' * (len(s.budgets) != 1)}"
+                                ablated_rows=fidelity.row_ablations(tables), borrowed=borrowed)
+            budgets = ", ".join(f"{fidelity._label(t, borrowed)} {len(s.budgets)} budget{'s' * (len(s.budgets) != 1)}"
                                 for t, s in table.items())
             print(f"{args.page}, {args.figure}: {budgets}")
     except BrokenPipeError:  # the reader stopped early (`status ... | head`): nothing went wrong

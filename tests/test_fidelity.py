@@ -241,6 +241,40 @@ def test_conclusion_reads_reproduced_or_not_at_the_targets(published):
                          "its target. Still open, short of their targets: MC at 1M.")
 
 
+def test_a_run_shows_the_controllers_it_lacks_from_the_run_it_repeats_labelled_as_that_runs(published, tmp_path):
+    """--fill-from: a run with MC alone (a restarted run) reads MO and FI300 from the run it repeats, labelled
+    as that run's in every table, the figure's legend and the conclusion, which then reads the whole row;
+    a controller it has a whole budget of stays its own."""
+    second = tmp_path / "second"
+    for seed in range(5):
+        _published(second, "mc", seed, {100_000: (0.50, 0.55), 1_000_000: (0.88 + 0.01 * (seed - 2), 0.80)})
+    _published(second, "fi300", 0, {})   # a run begun, no budget: not whole, so the other's is shown
+    table, borrowed = fidelity.fill(fidelity.read(second), fidelity.read(published), "the first run")
+    assert list(table) == ["mc", "mo", "fi300"] and borrowed == {"mo": "the first run", "fi300": "the first run"}
+    assert table["mc"].budgets == [100_000, 1_000_000]                    # its own MC, not the other's
+    assert table["mo"].budgets == [100_000, 200_000] and table["fi300"].budgets == [100_000]   # the other's
+    for seed in range(5):                 # the other run's MO reaches its target, 300k, far below the paper
+        (published / "monoped" / "substituted" / "5hz" / "mo" / f"seed{seed}" / "results_at" / "300000.json"
+         ).write_text(json.dumps({"success_rate": 0.0, "normalized_return_mean": 0.08}))
+    page = tmp_path / "second.md"
+    page.write_text(f"{fidelity.BEGIN}\n{fidelity.END}\n")
+    runner.main(["page", "--from", str(second), "--page", str(page), "--figure", str(tmp_path / "f.png"),
+                 "--fill-from", str(published)])
+    text = page.read_text()
+    assert "| MC | 1M | 5 | 88.0 [" in text and "| MO (published's) | 300k | 5 | 0.0 [" in text
+    assert "| FI300 (published's) | 100k |" in text and "| MO (published's) | seed 0 |" in text
+    assert "MO and FI300: published's budgets (its published files), where this run has no whole budget" in text
+    assert "- MC: 88.0 % at 1M against the paper's 95.8 % (-7.8 points, within ±15); " in text
+    assert "- MO (published's): 0.0 % at 300k against the paper's 23.0 % (-23.0 points, outside ±15)" in text
+    assert ("**The row is not reproduced** within ±15 points at the target budgets: MO outside at its target. "
+            "Still open, short of their targets: FI300 at 300k.") in text
+    plain = tmp_path / "plain.md"
+    plain.write_text(f"{fidelity.BEGIN}\n{fidelity.END}\n")
+    runner.main(["page", "--from", str(second), "--page", str(plain), "--figure", str(tmp_path / "g.png")])
+    assert "published's" not in plain.read_text() and "- MO: no whole budget published yet." in plain.read_text()
+    assert (tmp_path / "f.png").read_bytes() != (tmp_path / "g.png").read_bytes()   # the figure draws them
+
+
 def test_ablations_are_read_apart_and_paired_by_seed_against_mc(published, tmp_path):
     """An ablation's runs never count as MC's; each is MC at 200k minus MC with the change, per seed."""
     ablated = published / fidelity.ABLATIONS_DIR / "hopper_mass"

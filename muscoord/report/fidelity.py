@@ -241,6 +241,17 @@ def ablation_row_lines(table: dict[str, Series], rows: dict[str, dict[str, Serie
     return out
 
 
+def fill(table: dict[str, Series], other: dict[str, Series], name: str) -> tuple[dict[str, Series], dict[str, str]]:
+    """`table` with each PAPER controller it has no whole budget of taken from `other` (`read` of another
+    published run, the one this run repeats), in the paper's order, and {tag: name} of those taken, so
+    that the page labels them as `name`'s."""
+    out, borrowed = dict(table), {}
+    for tag in PAPER:
+        if (tag not in table or not table[tag].budgets) and tag in other and other[tag].budgets:
+            out[tag], borrowed[tag] = other[tag], name
+    return {t: out[t] for t in sorted(out, key=grid.controller_key)}, borrowed
+
+
 def upto(s: Series, frames: int) -> Series:
     """The series as it stood at budget `frames` (its budgets up to it)."""
     return Series(s.task, s.freq, s.obs, s.controller, {b: v for b, v in s.values.items() if b <= frames}, s.seed_of)
@@ -256,38 +267,43 @@ def last_mean(s: Series, metric: str, last: int = LAST) -> tuple[float, list[int
 
 
 # ------------------------------------------------------------------------------------ the page
-def _label(tag: str) -> str:
-    return grid.label(tag)
+def _label(tag: str, borrowed: dict[str, str] | None = None) -> str:
+    """'MC'; 'MO (the first run's)' for a controller `fill` took from another run."""
+    return grid.label(tag) + (f" ({borrowed[tag]}'s)" if borrowed and tag in borrowed else "")
 
 
 def block(table: dict[str, Series], margins: Margins = Margins(), figure_link: str = "img/fidelity.png",
           ablated: dict[str, Series] | None = None, replayed: tuple[str, list[str]] | None = None,
-          ablated_rows: dict[str, dict[str, Series]] | None = None) -> str:
+          ablated_rows: dict[str, dict[str, Series]] | None = None, borrowed: dict[str, str] | None = None) -> str:
     """The generated part of docs/fidelity.md: the figure, the paper's row beside ours, every budget,
     every seed, the replay of another run (`replayed`: its name and replay.lines, where this run
     repeats one), the ablations (`ablated`: read_ablations) against MC and, where one was trained for the
-    whole row (`ablated_rows`: read_ablation_rows), its row beside the paper's."""
+    whole row (`ablated_rows`: read_ablation_rows), its row beside the paper's. `borrowed` ({tag: run},
+    `fill`): the controllers of `table` that are another run's, labelled so everywhere."""
+    def label(tag: str) -> str:
+        return _label(tag, borrowed)
+
     lines = [BEGIN, "",
              f"![Success and normalized return against frames per controller, ours against the paper]({figure_link})",
              "",
              "### The row beside the paper", "",
              f"At each controller's largest whole budget; *last {LAST}*: the mean over seeds of each seed's mean "
              f"over its last {LAST} budgets (seeds swing between budgets). Reproduced: within ±{WITHIN:g} points "
-             "of the paper's success.", "",
+             "of the paper's success." + borrowed_note(borrowed), "",
              "| controller | frames | n | success (%) [95 % CI] | paper | Δ (points) | success, last "
              f"{LAST} | normalized return [95 % CI] | paper | return, last {LAST} | settled | within ±{WITHIN:g} |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for tag, s in table.items():
         paper = PAPER.get(tag)
         if not s.budgets:
-            lines.append(f"| {_label(tag)} | – | 0 | – | {paper[0] if paper else '–'} | | | | | | | |")
+            lines.append(f"| {label(tag)} | – | 0 | – | {paper[0] if paper else '–'} | | | | | | | |")
             continue
         b = s.budgets[-1]
         succ, ret = s.stat(b, "success"), s.stat(b, "normalized_return")
         ls, lr = last_mean(s, "success"), last_mean(s, "normalized_return")
         delta = None if paper is None else succ.value - paper[0]
         inside = "–" if delta is None else ("yes" if abs(delta) <= WITHIN else "no")
-        lines.append(f"| {_label(tag)} | {frames_label(b)} | {s.seeds(b)} | {show(succ, 1)} | "
+        lines.append(f"| {label(tag)} | {frames_label(b)} | {s.seeds(b)} | {show(succ, 1)} | "
                      f"{'–' if paper is None else f'{paper[0]:.1f}'} | {'–' if delta is None else f'{delta:+.1f}'} | "
                      f"{ls[0]:.1f} | {show(ret, 3)} | {'–' if paper is None else f'{paper[1]:.3f}'} | "
                      f"{lr[0]:.3f} | {settled(s, margins)[0]} | {inside} |")
@@ -303,7 +319,7 @@ def block(table: dict[str, Series], margins: Margins = Margins(), figure_link: s
             before = s.budgets[i - 1] if i else None
             d = {m: None if before is None else change(s, before, b, m) for m in SHOWN}
             flag = settled(upto(s, b), margins)[0]
-            lines.append(f"| {_label(tag)} | {frames_label(b)} | {s.seeds(b)} | {show(s.stat(b, 'success'), 1)} | "
+            lines.append(f"| {label(tag)} | {frames_label(b)} | {s.seeds(b)} | {show(s.stat(b, 'success'), 1)} | "
                          f"{show(d['success'], 1, signed=True)} | {show(s.stat(b, 'normalized_return'), 3)} | "
                          f"{show(d['normalized_return'], 3, signed=True)} | {flag} |")
     lines += ["", "### Every seed", "", "Success (%) of each seed's deterministic policy on the 100 fresh terrains "
@@ -312,7 +328,7 @@ def block(table: dict[str, Series], margins: Margins = Margins(), figure_link: s
         if not s.budgets:
             continue
         runs = sorted(s.seed_of, key=s.seed_of.get)
-        lines += [f"| {_label(tag)} | " + " | ".join(f"seed {s.seed_of[r]}" for r in runs) + " | spread (points) |",
+        lines += [f"| {label(tag)} | " + " | ".join(f"seed {s.seed_of[r]}" for r in runs) + " | spread (points) |",
                   "|---|" + "---|" * (len(runs) + 1)]
         for b in s.budgets:
             row = s.values[b]
@@ -329,17 +345,29 @@ def block(table: dict[str, Series], margins: Margins = Margins(), figure_link: s
     lines += ablation_lines(table.get("mc"), ablated or {}) + [""]
     lines += ablation_pair_lines(ablated or {})
     lines += ablation_row_lines(table, ablated_rows or {})
-    lines += ["### Conclusion (computed)", ""] + conclusion(table, margins) + ["", END]
+    lines += ["### Conclusion (computed)", ""] + conclusion(table, margins, borrowed) + ["", END]
     return "\n".join(lines)
 
 
-def conclusion(table: dict[str, Series], margins: Margins = Margins()) -> list[str]:
-    """One line per controller and one for the row: reproduced within ±WITHIN, not, or not yet known."""
+def borrowed_note(borrowed: dict[str, str] | None) -> str:
+    """' MO and FI300: the first run's budgets, ...' for the controllers `fill` took; '' for none."""
+    if not borrowed:
+        return ""
+    runs = sorted(set(borrowed.values()))
+    tags = " and ".join(grid.label(t) for t in borrowed)
+    return (f" {tags}: {' and '.join(runs)}'s budgets (its published files), where this run has no whole "
+            "budget of its own yet.")
+
+
+def conclusion(table: dict[str, Series], margins: Margins = Margins(),
+               borrowed: dict[str, str] | None = None) -> list[str]:
+    """One line per controller and one for the row: reproduced within ±WITHIN, not, or not yet known;
+    a controller in `borrowed` (`fill`) is labelled as the other run's."""
     out, verdicts = [], []
     for tag, (paper_success, _) in PAPER.items():
         s = table.get(tag)
         if s is None or not s.budgets:
-            out.append(f"- {_label(tag)}: no whole budget published yet.")
+            out.append(f"- {_label(tag, borrowed)}: no whole budget published yet.")
             verdicts.append(None)
             continue
         b, target = s.budgets[-1], TARGET[tag]
@@ -347,7 +375,7 @@ def conclusion(table: dict[str, Series], margins: Margins = Margins()) -> list[s
         inside = abs(value - paper_success) <= WITHIN
         reached = b >= target
         flag = settled(s, margins)[0]
-        out.append(f"- {_label(tag)}: {value:.1f} % at {frames_label(b)} against the paper's {paper_success:.1f} % "
+        out.append(f"- {_label(tag, borrowed)}: {value:.1f} % at {frames_label(b)} against the paper's {paper_success:.1f} % "
                    f"({value - paper_success:+.1f} points, {'within' if inside else 'outside'} ±{WITHIN:g}); "
                    f"{flag} at {frames_label(b)}; " + ("its target budget reached." if reached else
                                                       f"its target is {frames_label(target)}: interim."))
@@ -370,7 +398,8 @@ def conclusion(table: dict[str, Series], margins: Margins = Margins()) -> list[s
 ABLATION_MARKERS = ("D", "s", "^", "v", "P")   # one per ablation, in ABLATIONS' order
 
 
-def figure(table: dict[str, Series], path: Path, ablated: dict[str, Series] | None = None) -> Path:
+def figure(table: dict[str, Series], path: Path, ablated: dict[str, Series] | None = None,
+           borrowed: dict[str, str] | None = None) -> Path:
     """Success (%) and normalized return against frames, a colour per controller: every seed's
     line faint, the mean bold with its 95 % CI band, the paper's value a dashed line; each
     ablation (`ablated`: read_ablations, MC with one change) its mean per budget, hollow markers
@@ -389,7 +418,7 @@ def figure(table: dict[str, Series], path: Path, ablated: dict[str, Series] | No
                 xs = [b for b in s.budgets if run in s.values[b]]
                 ax.plot(xs, [s.values[b][run][m] for b in xs], color=c, alpha=0.25, lw=0.9)
             stats = [s.stat(b, m) for b in s.budgets]
-            ax.plot(s.budgets, [st.value for st in stats], color=c, lw=2.2, marker="o", ms=4, label=_label(tag))
+            ax.plot(s.budgets, [st.value for st in stats], color=c, lw=2.2, marker="o", ms=4, label=_label(tag, borrowed))
             banded = [(b, st) for b, st in zip(s.budgets, stats) if st.low is not None]
             if banded:
                 ax.fill_between([b for b, _ in banded], [st.low for _, st in banded], [st.high for _, st in banded],
@@ -419,13 +448,14 @@ def figure(table: dict[str, Series], path: Path, ablated: dict[str, Series] | No
 
 def write_page(table: dict[str, Series], page: Path, figure_path: Path, margins: Margins = Margins(),
                ablated: dict[str, Series] | None = None, replayed: tuple[str, list[str]] | None = None,
-               ablated_rows: dict[str, dict[str, Series]] | None = None) -> None:
-    """Replace the generated block of `page` (between BEGIN and END) and draw the figure."""
+               ablated_rows: dict[str, dict[str, Series]] | None = None, borrowed: dict[str, str] | None = None) -> None:
+    """Replace the generated block of `page` (between BEGIN and END) and draw the figure (`borrowed`:
+    `fill`'s labels)."""
     text = page.read_text()
     if text.count(BEGIN) != 1 or text.count(END) != 1:
         raise ConfigError(f"{page} has no generated block: add the lines {BEGIN!r} and {END!r} where it goes")
     head, rest = text.split(BEGIN)
     _, tail = rest.split(END)
     link = Path(os.path.relpath(figure_path.resolve(), page.resolve().parent)).as_posix()
-    page.write_text(head + block(table, margins, link, ablated, replayed, ablated_rows) + tail)
-    figure(table, figure_path, ablated)
+    page.write_text(head + block(table, margins, link, ablated, replayed, ablated_rows, borrowed) + tail)
+    figure(table, figure_path, ablated, borrowed)
