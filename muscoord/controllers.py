@@ -147,7 +147,7 @@ class ImpedanceController(Transform):
             w_t, b = self._numpy_affine
             clipped = np.minimum(np.maximum(a, -1.0), 1.0)  # ufuncs: np.clip wraps them in Python
             return torch.from_numpy(np.add(np.matmul(clipped, w_t), b))
-        if not math.isfinite(action.sum()):
+        if not math.isfinite(action.detach().sum()):  # a check, not part of the graph
             raise ValueError(f"{self.name} action holds NaN or inf: {action.tolist()}")
         return self._decode(action)
 

@@ -141,6 +141,7 @@ def test_gymnasium_make_the_spec_example():
     assert flat.unwrapped.legged.flat and flat.unwrapped.legged.is_biped
 
 
+@pytest.mark.filterwarnings("ignore:.*render_mode='ansi':UserWarning")  # gymnasium's own, before our error
 def test_bad_arguments():
     with pytest.raises(ConfigError, match=r"unknown argument\(s\) contrller .*allowed: controller, obs, freq, "
                                           r"terrain, render_mode, width, height"):
