@@ -32,12 +32,13 @@ alone, of its latest checkpoint where that is a budget it was evaluated at) into
 docs/data/NAME; NAME is fidelity, the first run, or fidelity2, RUN_NAMES), at the run's
 relative path, and RUNS_ablations into DIR/ablations; never a checkpoint; it refuses to delete
 a budget published before that the run has not evaluated (another run's). `page [--name NAME]
-[--from DIR] [--page FILE] [--figure PNG] [--against DIR] [--fill-from DIR]` rebuilds the generated block of docs/NAME.md (the
-paper's row beside ours at every whole budget, every seed, the settled flags, the ablations, the
-computed conclusion) and its figure docs/img/NAME.png from DIR alone, so a fresh clone rebuilds
-the page without the run folders; for a run that repeats another (REPLAYS: fidelity2 the first run)
-the page also carries the replay table, and shows the other run's MO and FI300, labelled as its,
-while it has no whole budget of them (--fill-from: the conclusion then reads the whole row). `replay [--name NAME] [--from DIR] [--against DIR]` prints
+[--from DIR] [--page FILE] [--figure PNG] [--against DIR] [--fill-from DIR]` rebuilds the
+generated block of docs/NAME.md (the paper's row beside ours at every whole budget, every seed,
+the settled flags, the ablations, the computed conclusion) and its figure docs/img/NAME.png from
+DIR alone, so a fresh clone rebuilds the page without the run folders; for a run that repeats
+another (REPLAYS: fidelity2 the first run) the page also carries the replay table, and shows the
+other run's MO and FI300, labelled as its, while it has no whole budget of them (--fill-from: the
+conclusion then reads the whole row). `replay [--name NAME] [--from DIR] [--against DIR]` prints
 that table (muscoord.report.replay: every budget both published, deterministic and stochastic rows
 compared episode by episode) and exits 1 where a deterministic row differs. An exported policy scores as a run does:
 `python -m runners.evaluate run=docs/data/fidelity/monoped/substituted/5hz/mc/seed0 out=/tmp/e.json`.
