@@ -326,10 +326,10 @@ def main(argv=None) -> None:
     try:
         if args.command in ("publish", "page", "replay"):
             name = published_name(args.name)
+            repeated = ROOT / "docs" / "data" / REPLAYS[name] if name in REPLAYS else None
             defaults = {"to": ROOT / "docs" / "data" / name, "source": ROOT / "docs" / "data" / name,
                         "page": ROOT / "docs" / f"{name}.md", "figure": ROOT / "docs" / "img" / f"{name}.png",
-                        "against": ROOT / "docs" / "data" / REPLAYS[name] if name in REPLAYS else None,
-                        "fill_from": ROOT / "docs" / "data" / REPLAYS[name] if name in REPLAYS else None}
+                        "against": repeated, "fill_from": repeated}
             for key, value in defaults.items():
                 if getattr(args, key, "absent") is None and value is not None:
                     setattr(args, key, str(value))
@@ -380,7 +380,7 @@ def main(argv=None) -> None:
                                 ablated=fidelity.mc_ablations(tables),
                                 replayed=replayed(args.source, args.against),
                                 ablated_rows=fidelity.row_ablations(tables), borrowed=borrowed)
-            budgets = ", ".join(f"{fidelity._label(t, borrowed)} {len(s.budgets)} budget{'s' * (len(s.budgets) != 1)}"
+            budgets = ", ".join(f"{fidelity.controller_label(t, borrowed)} {len(s.budgets)} budget{'s' * (len(s.budgets) != 1)}"
                                 for t, s in table.items())
             print(f"{args.page}, {args.figure}: {budgets}")
     except BrokenPipeError:  # the reader stopped early (`status ... | head`): nothing went wrong

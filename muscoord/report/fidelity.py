@@ -215,7 +215,7 @@ def ablation_row_lines(table: dict[str, Series], rows: dict[str, dict[str, Serie
             shared = [b for b in s.budgets if b <= frames]
             paper = PAPER.get(tag)
             if not shared:
-                out.append(f"| {_label(tag)} | – | 0 | no whole budget yet | | | | | | |")
+                out.append(f"| {controller_label(tag)} | – | 0 | no whole budget yet | | | | | | |")
                 continue
             at = max(shared)
             succ, ret = s.stat(at, "success"), s.stat(at, "normalized_return")
@@ -224,12 +224,12 @@ def ablation_row_lines(table: dict[str, Series], rows: dict[str, dict[str, Serie
                  for m in SHOWN}
             delta = None if paper is None else succ.value - paper[0]
             label = frames_label(at) + ("" if at == frames else " (interim)")
-            out.append(f"| {_label(tag)} | {label} | {s.seeds(at)} | {show(succ, 1)} | "
+            out.append(f"| {controller_label(tag)} | {label} | {s.seeds(at)} | {show(succ, 1)} | "
                        f"{'–' if paper is None else f'{paper[0]:.1f}'} | {'–' if delta is None else f'{delta:+.1f}'} | "
                        f"{show(d['success'], 1, signed=True)} | {show(ret, 3)} | "
                        f"{'–' if paper is None else f'{paper[1]:.3f}'} | {show(d['normalized_return'], 3, signed=True)} |")
             if paper is not None:
-                verdicts.append(f"{_label(tag)} {succ.value:.1f} % at {frames_label(at)}"
+                verdicts.append(f"{controller_label(tag)} {succ.value:.1f} % at {frames_label(at)}"
                                 + ("" if at == frames else ", interim"))
                 inside.append(abs(delta) <= WITHIN)
         if verdicts:
@@ -267,7 +267,7 @@ def last_mean(s: Series, metric: str, last: int = LAST) -> tuple[float, list[int
 
 
 # ------------------------------------------------------------------------------------ the page
-def _label(tag: str, borrowed: dict[str, str] | None = None) -> str:
+def controller_label(tag: str, borrowed: dict[str, str] | None = None) -> str:
     """'MC'; 'MO (the first run's)' for a controller `fill` took from another run."""
     return grid.label(tag) + (f" ({borrowed[tag]}'s)" if borrowed and tag in borrowed else "")
 
@@ -280,9 +280,6 @@ def block(table: dict[str, Series], margins: Margins = Margins(), figure_link: s
     repeats one), the ablations (`ablated`: read_ablations) against MC and, where one was trained for the
     whole row (`ablated_rows`: read_ablation_rows), its row beside the paper's. `borrowed` ({tag: run},
     `fill`): the controllers of `table` that are another run's, labelled so everywhere."""
-    def label(tag: str) -> str:
-        return _label(tag, borrowed)
-
     lines = [BEGIN, "",
              f"![Success and normalized return against frames per controller, ours against the paper]({figure_link})",
              "",
@@ -296,14 +293,14 @@ def block(table: dict[str, Series], margins: Margins = Margins(), figure_link: s
     for tag, s in table.items():
         paper = PAPER.get(tag)
         if not s.budgets:
-            lines.append(f"| {label(tag)} | – | 0 | – | {paper[0] if paper else '–'} | | | | | | | |")
+            lines.append(f"| {controller_label(tag, borrowed)} | – | 0 | – | {paper[0] if paper else '–'} | | | | | | | |")
             continue
         b = s.budgets[-1]
         succ, ret = s.stat(b, "success"), s.stat(b, "normalized_return")
         ls, lr = last_mean(s, "success"), last_mean(s, "normalized_return")
         delta = None if paper is None else succ.value - paper[0]
         inside = "–" if delta is None else ("yes" if abs(delta) <= WITHIN else "no")
-        lines.append(f"| {label(tag)} | {frames_label(b)} | {s.seeds(b)} | {show(succ, 1)} | "
+        lines.append(f"| {controller_label(tag, borrowed)} | {frames_label(b)} | {s.seeds(b)} | {show(succ, 1)} | "
                      f"{'–' if paper is None else f'{paper[0]:.1f}'} | {'–' if delta is None else f'{delta:+.1f}'} | "
                      f"{ls[0]:.1f} | {show(ret, 3)} | {'–' if paper is None else f'{paper[1]:.3f}'} | "
                      f"{lr[0]:.3f} | {settled(s, margins)[0]} | {inside} |")
@@ -319,7 +316,7 @@ def block(table: dict[str, Series], margins: Margins = Margins(), figure_link: s
             before = s.budgets[i - 1] if i else None
             d = {m: None if before is None else change(s, before, b, m) for m in SHOWN}
             flag = settled(upto(s, b), margins)[0]
-            lines.append(f"| {label(tag)} | {frames_label(b)} | {s.seeds(b)} | {show(s.stat(b, 'success'), 1)} | "
+            lines.append(f"| {controller_label(tag, borrowed)} | {frames_label(b)} | {s.seeds(b)} | {show(s.stat(b, 'success'), 1)} | "
                          f"{show(d['success'], 1, signed=True)} | {show(s.stat(b, 'normalized_return'), 3)} | "
                          f"{show(d['normalized_return'], 3, signed=True)} | {flag} |")
     lines += ["", "### Every seed", "", "Success (%) of each seed's deterministic policy on the 100 fresh terrains "
@@ -328,7 +325,7 @@ def block(table: dict[str, Series], margins: Margins = Margins(), figure_link: s
         if not s.budgets:
             continue
         runs = sorted(s.seed_of, key=s.seed_of.get)
-        lines += [f"| {label(tag)} | " + " | ".join(f"seed {s.seed_of[r]}" for r in runs) + " | spread (points) |",
+        lines += [f"| {controller_label(tag, borrowed)} | " + " | ".join(f"seed {s.seed_of[r]}" for r in runs) + " | spread (points) |",
                   "|---|" + "---|" * (len(runs) + 1)]
         for b in s.budgets:
             row = s.values[b]
@@ -367,7 +364,7 @@ def conclusion(table: dict[str, Series], margins: Margins = Margins(),
     for tag, (paper_success, _) in PAPER.items():
         s = table.get(tag)
         if s is None or not s.budgets:
-            out.append(f"- {_label(tag, borrowed)}: no whole budget published yet.")
+            out.append(f"- {controller_label(tag, borrowed)}: no whole budget published yet.")
             verdicts.append(None)
             continue
         b, target = s.budgets[-1], TARGET[tag]
@@ -375,7 +372,7 @@ def conclusion(table: dict[str, Series], margins: Margins = Margins(),
         inside = abs(value - paper_success) <= WITHIN
         reached = b >= target
         flag = settled(s, margins)[0]
-        out.append(f"- {_label(tag, borrowed)}: {value:.1f} % at {frames_label(b)} against the paper's {paper_success:.1f} % "
+        out.append(f"- {controller_label(tag, borrowed)}: {value:.1f} % at {frames_label(b)} against the paper's {paper_success:.1f} % "
                    f"({value - paper_success:+.1f} points, {'within' if inside else 'outside'} ±{WITHIN:g}); "
                    f"{flag} at {frames_label(b)}; " + ("its target budget reached." if reached else
                                                       f"its target is {frames_label(target)}: interim."))
@@ -383,15 +380,15 @@ def conclusion(table: dict[str, Series], margins: Margins = Margins(),
     if all(v is True for v in verdicts):
         verdict = f"**The row is reproduced** within ±{WITHIN:g} points of success at the target budgets."
     elif any(v is False for v in verdicts):
-        outside = [_label(t) for t, v in zip(PAPER, verdicts) if v is False]
-        pending = [f"{_label(t)} at {frames_label(TARGET[t])}" for t, v in zip(PAPER, verdicts) if v is None]
+        outside = [controller_label(t) for t, v in zip(PAPER, verdicts) if v is False]
+        pending = [f"{controller_label(t)} at {frames_label(TARGET[t])}" for t, v in zip(PAPER, verdicts) if v is None]
         verdict = (f"**The row is not reproduced** within ±{WITHIN:g} points at the target budgets: "
                    + ", ".join(outside) + (" outside at its target." if len(outside) == 1
                                            else " outside at their targets.")
                    + (f" Still open, short of their targets: {', '.join(pending)}." if pending else ""))
     else:
         verdict = ("**Not yet known**: not every controller has reached its target budget "
-                   f"({', '.join(f'{_label(t)} {frames_label(b)}' for t, b in TARGET.items())}).")
+                   f"({', '.join(f'{controller_label(t)} {frames_label(b)}' for t, b in TARGET.items())}).")
     return out + ["", verdict]
 
 
@@ -418,7 +415,7 @@ def figure(table: dict[str, Series], path: Path, ablated: dict[str, Series] | No
                 xs = [b for b in s.budgets if run in s.values[b]]
                 ax.plot(xs, [s.values[b][run][m] for b in xs], color=c, alpha=0.25, lw=0.9)
             stats = [s.stat(b, m) for b in s.budgets]
-            ax.plot(s.budgets, [st.value for st in stats], color=c, lw=2.2, marker="o", ms=4, label=_label(tag, borrowed))
+            ax.plot(s.budgets, [st.value for st in stats], color=c, lw=2.2, marker="o", ms=4, label=controller_label(tag, borrowed))
             banded = [(b, st) for b, st in zip(s.budgets, stats) if st.low is not None]
             if banded:
                 ax.fill_between([b for b, _ in banded], [st.low for _, st in banded], [st.high for _, st in banded],
@@ -429,7 +426,7 @@ def figure(table: dict[str, Series], path: Path, ablated: dict[str, Series] | No
             if changed.budgets:
                 ax.plot(changed.budgets, [changed.stat(b, m).value for b in changed.budgets],
                         color=COLOURS.get("mc", "grey"), ls=":", lw=1.0, marker=marker, ms=6, mfc="none",
-                        label=f"{_label('mc')}, {change_name}")
+                        label=f"{controller_label('mc')}, {change_name}")
         ax.set_xlabel("frames (control steps)")
         ax.set_ylabel(name)
         ax.xaxis.set_major_formatter(lambda x, _: frames_label(x))
