@@ -241,6 +241,37 @@ def test_conclusion_reads_reproduced_or_not_at_the_targets(published):
                          "its target. Still open, short of their targets: MC at 1M.")
 
 
+def test_conclusion_gives_the_mean_of_the_last_budgets_and_says_whether_seeds_still_swing(published):
+    """Issue 27 item 4: beside the value at the largest budget, the mean over the last LAST budgets, and
+    the seed that falls and rises by SWING points or more between them, else the one whose success spans
+    SWING points or more one way; else how little the seeds move."""
+    lines = fidelity.conclusion(fidelity.read(published))
+    # MC: every seed rises 30 points a budget (28, 58, 88 % for seed 0): it moves, it does not swing
+    assert lines[0].endswith(" Over its last 3 budgets (100k, 200k, 300k): 60.0 % on average; its seeds still "
+                             "move by tens of points between them (seed 0: 28, 58, 88 %)."), lines[0]
+    # MO: 1 point a budget
+    assert lines[1].endswith(" Over its last 2 budgets (100k, 200k): 20.5 % on average; no seed moves by more "
+                             "than 1 point between them."), lines[1]
+    assert lines[2].endswith("its target is 300k: interim.")      # FI300: one budget, nothing to say
+    # MC at 400k, seed 3 over its last 3 budgets 11, 91, 95 %: the widest range, one way (a move, no swing)
+    path = published / "monoped" / "substituted" / "5hz" / "mc" / "seed3" / "results_at"
+    (path / "200000.json").write_text(json.dumps({"success_rate": 0.11, "normalized_return_mean": 0.3}))
+    (path / "400000.json").write_text(json.dumps({"success_rate": 0.95, "normalized_return_mean": 0.9}))
+    for seed in (0, 1, 2, 4):
+        path = published / "monoped" / "substituted" / "5hz" / "mc" / f"seed{seed}" / "results_at"
+        (path / "400000.json").write_text(json.dumps({"success_rate": 0.90, "normalized_return_mean": 0.8}))
+    table = fidelity.read(published)
+    assert fidelity.widest_swing(table["mc"]) == (pytest.approx(84.0), 3, pytest.approx([11.0, 91.0, 95.0]), False)
+    lines = fidelity.conclusion(table)
+    assert "(200k, 300k, 400k)" in lines[0] and "its seeds still move by tens of points between them (seed 3: " \
+        "11, 91, 95 %)." in lines[0], lines[0]
+    # seed 1 falls 30 points and rises 61 (59, 29, 90 %): a swing, named before seed 3's wider rise
+    (path.parent.parent / "seed1" / "results_at" / "300000.json").write_text(
+        json.dumps({"success_rate": 0.29, "normalized_return_mean": 0.5}))
+    lines = fidelity.conclusion(fidelity.read(published))
+    assert "its seeds still swing down and up by tens of points between them (seed 1: 59, 29, 90 %)." in lines[0]
+
+
 def test_a_run_shows_the_controllers_it_lacks_from_the_run_it_repeats_labelled_as_that_runs(published, tmp_path):
     """--fill-from: a run with MC alone (a restarted run) reads MO and FI300 from the run it repeats, labelled
     as that run's in every table, the figure's legend and the conclusion, which then reads the whole row;
