@@ -91,7 +91,7 @@ algo:
   warmup_frames: 1000
   c_nu: 0.5
   gamma: 0.9
-  num_threads: 1
+  num_threads: 2
   precision: fp32
   cuda_graphs: true
 logger:
@@ -99,7 +99,7 @@ logger:
 freq: 5
 seed: 0
 seeds: null
-total_frames: 100000
+total_frames: 1000000
 device: auto
 num_envs: 1
 frames_per_batch: 1
@@ -114,8 +114,16 @@ eval:
   final_stochastic: true
   seed_offset: 1000000
   at_frames:
-  - 50000
   - 100000
+  - 200000
+  - 300000
+  - 400000
+  - 500000
+  - 600000
+  - 700000
+  - 800000
+  - 900000
+  - 1000000
 checkpoint:
   interval: 5000
   replay_buffer: true
@@ -130,5 +138,5 @@ provenance:
     numpy: 2.4.6
     muscoord: 0.1.0
   git:
-    revision: 422a526c18b98b1848a5a3e9ca5402dfe6db341f
+    revision: 1badae005498d06b4f647fbb1112a092b879cc0f
     dirty: false
