@@ -8,6 +8,12 @@ config.yaml, its full evaluations (results_at/<frames>.json and <frames>.episode
 each) and its policy exported by `muscoord.policies.export_policy` (the actor alone, ~0.3 MB);
 never checkpoint.pt (at 1M frames it holds a ~130 MB replay buffer) or metrics.csv.
 
+A run's config.yaml is the one of its first start (a resumed run keeps its own), so it may not
+say what later starts changed that a resume may change, such as the torch threads of its
+evaluations (eval.num_threads), whose last digits they are. `eval_threads` writes the count the
+run's evaluations computed on into each published config.yaml, so that `runners.evaluate`
+scores an exported policy on those threads and re-measures its budget to the last digit.
+
 The exported policy is one the run was evaluated at: its latest checkpoint's when that lies at a
 budget of results_at/ (a checkpoint is written just before each budget's evaluation), else the
 policy published before is kept (a first publish exports whatever checkpoint there is). So
@@ -21,6 +27,8 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
+
+from omegaconf import OmegaConf
 
 from muscoord.config import ConfigError
 from muscoord.policies import POLICY, export_policy
@@ -52,11 +60,20 @@ def unpublished(runs: str | Path, dest: str | Path) -> dict[tuple[str, int], int
     return missing
 
 
-def publish(runs: str | Path, dest: str | Path, policies: bool = True) -> list[Path]:
+def with_eval_threads(config: Path, threads: int) -> None:
+    """Set eval.num_threads: `threads` in the config.yaml at `config` (rewritten in place)."""
+    cfg = OmegaConf.load(config)
+    OmegaConf.update(cfg, "eval.num_threads", int(threads), force_add=True)
+    config.write_text(OmegaConf.to_yaml(cfg))
+
+
+def publish(runs: str | Path, dest: str | Path, policies: bool = True, eval_threads: int | None = None) -> list[Path]:
     """Copy every run below `runs` (a folder with config.yaml and results_at/) into `dest` at the
     same relative path: config.yaml, results_at/*.json and *.episodes.csv, and (with `policies`) its
     exported policy (policy.pt: of its latest checkpoint where that is at an evaluated budget, else
-    the one published before is kept). The run folders written."""
+    the one published before is kept). `eval_threads`: the torch threads every run's evaluations
+    computed on, written into each config.yaml as eval.num_threads (None: the config as the run
+    saved it). The run folders written."""
     runs, dest = Path(runs), Path(dest)
     if not runs.is_dir():
         raise ConfigError(f"{runs} is not a folder of runs")
@@ -77,14 +94,15 @@ def publish(runs: str | Path, dest: str | Path, policies: bool = True) -> list[P
                 shutil.copyfile(f, target / RESULTS_AT / f.name)
         if not policies:
             shutil.copyfile(folder / CONFIG, target / CONFIG)
-            done.append(target)
-            continue
-        budgets = _budgets(target / RESULTS_AT)
-        with tempfile.TemporaryDirectory(dir=target) as fresh:
-            frames = export_policy(folder, fresh)
-            if frames in budgets or not (target / POLICY).exists():
-                os.replace(Path(fresh) / POLICY, target / POLICY)
-            os.replace(Path(fresh) / CONFIG, target / CONFIG)
+        else:
+            budgets = _budgets(target / RESULTS_AT)
+            with tempfile.TemporaryDirectory(dir=target) as fresh:
+                frames = export_policy(folder, fresh)
+                if frames in budgets or not (target / POLICY).exists():
+                    os.replace(Path(fresh) / POLICY, target / POLICY)
+                os.replace(Path(fresh) / CONFIG, target / CONFIG)
+        if eval_threads is not None:
+            with_eval_threads(target / CONFIG, eval_threads)
         done.append(target)
     if not done:
         raise ConfigError(f"no run with {RESULTS_AT}/ below {runs}")

@@ -115,7 +115,8 @@ ABLATIONS_LATER = ("long_horizon",)                     # after MC's 1M, on MC's
 ABLATIONS_AGAIN = ("hopper_mass", "hopper_ctrl_cost")   # published at 200k (2026-12-24/25): then, again
 # MC's training on 2 threads, its evaluations on 1 (muscoord/threads.py): every number as on 1 thread,
 # 1.5x faster on 2 cores (a pack of 5, 3,000 frames, metrics.csv and results_at/ compared: 2026-12-25)
-MC_THREADS = ("algo.num_threads=2", "eval.num_threads=1")
+EVAL_THREADS = 1   # every chain's evaluations, so `publish` writes it into each published config.yaml
+MC_THREADS = ("algo.num_threads=2", f"eval.num_threads={EVAL_THREADS}")
 # The precision every chain trains in (algo.precision), set by the bf16 learning verdict
 # (docs/training.md, The bf16 learning verdict): a run keeps it on any machine (precision.json).
 PRECISION = "fp32"
@@ -129,7 +130,7 @@ def stages(runs: Path) -> list[dict[str, list[list[str]]]]:
     fidelity.ROW_ABLATIONS (200k), MO and FI300 to 300k, MO and FI300 on to 1M (an extension)."""
     train = [sys.executable, "-m", "runners.train", "-m", "experiment=fidelity"]
     quiet = ["logger=none", "progress=false", f"algo.precision={PRECISION}"]
-    common = quiet + ["algo.num_threads=1"]
+    common = quiet + [f"algo.num_threads={EVAL_THREADS}"]   # one core each: training and evaluations on 1 thread
     ablations = {name: train + ["controller=mc", f"total_frames={fidelity.ABLATION_FRAMES}", *overrides] + common
                  + [f"hydra.sweep.dir={ablation_runs(runs) / name}"]
                  for name, (overrides, _) in fidelity.ABLATIONS.items()}
@@ -358,10 +359,11 @@ def main(argv=None) -> None:
             return
         if args.command == "publish":
             runs = Path(args.runs).expanduser()
-            done = publish(runs, args.to)
+            # a run's config.yaml is its first start's; every stage evaluates on EVAL_THREADS (stages)
+            done = publish(runs, args.to, eval_threads=EVAL_THREADS)
             ablated = ablation_runs(runs.resolve())
             if ablated.is_dir() and evaluated_runs(ablated):  # one has a budget: runs only started do not count
-                done += publish(ablated, Path(args.to) / fidelity.ABLATIONS_DIR)
+                done += publish(ablated, Path(args.to) / fidelity.ABLATIONS_DIR, eval_threads=EVAL_THREADS)
             print(f"{args.to}: {len(done)} runs published (config.yaml, results_at/, policy.pt)")
         elif args.command == "replay":
             if args.against is None:

@@ -17,6 +17,7 @@ from muscoord.config import CONF_DIR, ConfigError
 from muscoord.evaluation import eval_seeds
 from muscoord.policies import POLICY, load_policy
 from muscoord.publish import publish
+from muscoord.threads import eval_threads
 from muscoord.report import fidelity
 from runners import evaluate
 from runners import fidelity as runner
@@ -56,6 +57,31 @@ def test_publish_copies_evaluations_and_the_actor_never_a_checkpoint(tiny_run, t
         a = policy_a(TensorDict({"observation": obs}, [5]))["action"]
         b = policy_b(TensorDict({"observation": obs}, [5]))["action"]
     assert frames_a == frames_b == 200 and torch.equal(a, b)
+
+
+def test_publish_writes_the_threads_the_evaluations_computed_on_into_each_config(tiny_run, tmp_path):
+    """A resumed run keeps its first start's config.yaml, so it may lack the eval.num_threads a later
+    start evaluated on (2026-12-25: the second fidelity run's said algo.num_threads=2 and no eval
+    threads, and runners.evaluate scored its exported 500k on 2 threads: 29 %, the run's 30 %).
+    publish(eval_threads=n) writes eval.num_threads: n and leaves the rest of the config as it was;
+    runners.fidelity publishes with EVAL_THREADS, which every stage evaluates on."""
+    root, run = tiny_run
+    for policies in (True, False):
+        dest = tmp_path / f"published{policies}"
+        publish(root, dest, policies=policies, eval_threads=3)
+        member = dest / "monoped" / "substituted" / "5hz" / "mc" / "seed0"
+        saved, published = OmegaConf.load(run / "config.yaml"), OmegaConf.load(member / "config.yaml")
+        assert saved.eval.get("num_threads") is None and published.eval.num_threads == 3
+        assert eval_threads(published) == 3
+        published.eval.num_threads = None
+        assert OmegaConf.to_container(published) == OmegaConf.to_container(saved)
+    publish(root, tmp_path / "as_saved")
+    assert (tmp_path / "as_saved" / run.relative_to(root) / "config.yaml").read_bytes() == (run / "config.yaml").read_bytes()
+    # every command of every stage evaluates on EVAL_THREADS: eval.num_threads, else algo.num_threads
+    commands = [c for stage in runner.stages(tmp_path / "runs") for chain in stage.values() for c in chain]
+    for command in commands:
+        given = dict(o.split("=", 1) for o in command if "=" in o)
+        assert int(given.get("eval.num_threads", given.get("algo.num_threads"))) == runner.EVAL_THREADS, command
 
 
 def test_publish_goes_on_while_the_ablations_have_only_started(tiny_run, tmp_path, capsys):
