@@ -124,6 +124,7 @@ eval:
   - 800000
   - 900000
   - 1000000
+  num_threads: 1
 checkpoint:
   interval: 5000
   replay_buffer: true
