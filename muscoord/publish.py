@@ -30,6 +30,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from muscoord.checkpoint import write_atomic
 from muscoord.config import ConfigError
 from muscoord.policies import POLICY, export_policy
 from muscoord.rundir import CONFIG, RESULTS_AT
@@ -61,10 +62,12 @@ def unpublished(runs: str | Path, dest: str | Path) -> dict[tuple[str, int], int
 
 
 def with_eval_threads(config: Path, threads: int) -> None:
-    """Set eval.num_threads: `threads` in the config.yaml at `config` (rewritten in place)."""
+    """Set eval.num_threads: `threads` in the config.yaml at `config` (rewritten atomically, as
+    export_policy wrote it)."""
     cfg = OmegaConf.load(config)
     OmegaConf.update(cfg, "eval.num_threads", int(threads), force_add=True)
-    config.write_text(OmegaConf.to_yaml(cfg))
+    text = OmegaConf.to_yaml(cfg).encode()
+    write_atomic(config, lambda f: f.write(text))
 
 
 def publish(runs: str | Path, dest: str | Path, policies: bool = True, eval_threads: int | None = None) -> list[Path]:

@@ -17,8 +17,8 @@ from muscoord.config import CONF_DIR, ConfigError
 from muscoord.evaluation import eval_seeds
 from muscoord.policies import POLICY, load_policy
 from muscoord.publish import publish
-from muscoord.threads import eval_threads
 from muscoord.report import fidelity
+from muscoord.threads import eval_threads
 from runners import evaluate
 from runners import fidelity as runner
 from tests.conftest import train_tiny_run
