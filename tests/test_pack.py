@@ -230,6 +230,29 @@ def test_a_signal_checkpoints_every_member_and_the_pack_resumes(tmp_path, monkey
         assert torch.load(run / "checkpoint.pt", weights_only=False)["packed_sac"]["step"] == 200
 
 
+def test_a_pack_stopped_by_sigterm_and_resumed_is_the_straight_run_number_for_number(tmp_path, monkeypatch):
+    """A long run is stopped by SIGTERM between checkpoints (a session's end) and resumed by the
+    same command: every learning number after the stop, and every evaluation, is the straight
+    run's to the last digit. The stop adds a metrics row (frame 173), and the next row (200)
+    averages over 173-200 instead of 150-200; every row after it is the straight run's."""
+    train(tmp_path / "straight", [0, 1])
+    stop_at_update(monkeypatch, 73)
+    with pytest.raises(RunStopped, match="SIGTERM"):
+        train(tmp_path / "stopped", [0, 1])
+    monkeypatch.undo()
+    train(tmp_path / "stopped", [0, 1])
+    clock = {"wall_time_s", "fps", "wall_time", "wall_s"}
+    for seed in (0, 1):
+        straight, resumed = tmp_path / "straight" / f"seed{seed}", tmp_path / "stopped" / f"seed{seed}"
+        kept = [r for r in without_clock(rows(resumed)) if r["frames"] not in ("173", "200")]
+        assert kept == [r for r in without_clock(rows(straight)) if r["frames"] != "200"], seed
+        assert [r["frames"] for r in kept] == ["50", "100", "150", "250", "300"]
+        for name in ("results.json", "results_at/300.json"):
+            a, b = (json.loads((run / name).read_text()) for run in (straight, resumed))
+            assert {k: v for k, v in a.items() if k not in clock} == {k: v for k, v in b.items() if k not in clock}
+        assert (straight / "episodes.csv").read_bytes() == (resumed / "episodes.csv").read_bytes()
+
+
 def test_nan_in_one_member_stops_it_alone(tmp_path, packs, monkeypatch):
     """Seed 3's actor weights turn NaN in the update after frame 250: seed 3 stops there
     with its frame-200 checkpoint kept and the reason in its train.log; seed 1 trains on,
