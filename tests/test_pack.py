@@ -241,7 +241,7 @@ def test_a_pack_stopped_by_sigterm_and_resumed_is_the_straight_run_number_for_nu
         train(tmp_path / "stopped", [0, 1])
     monkeypatch.undo()
     train(tmp_path / "stopped", [0, 1])
-    clock = {"wall_time_s", "fps", "wall_time", "wall_s"}
+    clock = {"wall_time_s", "fps", "provenance"}  # what two runs of the same numbers may differ in
     for seed in (0, 1):
         straight, resumed = tmp_path / "straight" / f"seed{seed}", tmp_path / "stopped" / f"seed{seed}"
         kept = [r for r in without_clock(rows(resumed)) if r["frames"] not in ("173", "200")]
