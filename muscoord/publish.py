@@ -61,13 +61,14 @@ def unpublished(runs: str | Path, dest: str | Path) -> dict[tuple[str, int], int
     return missing
 
 
-def with_eval_threads(config: Path, threads: int) -> None:
-    """Set eval.num_threads: `threads` in the config.yaml at `config` (rewritten atomically, as
-    export_policy wrote it)."""
+def published_config(config: Path, eval_threads: int | None) -> bytes:
+    """The bytes of the run config.yaml at `config` as published: as the run saved it, or with
+    eval.num_threads: `eval_threads`."""
+    if eval_threads is None:
+        return config.read_bytes()
     cfg = OmegaConf.load(config)
-    OmegaConf.update(cfg, "eval.num_threads", int(threads), force_add=True)
-    text = OmegaConf.to_yaml(cfg).encode()
-    write_atomic(config, lambda f: f.write(text))
+    OmegaConf.update(cfg, "eval.num_threads", int(eval_threads), force_add=True)
+    return OmegaConf.to_yaml(cfg).encode()
 
 
 def publish(runs: str | Path, dest: str | Path, policies: bool = True, eval_threads: int | None = None) -> list[Path]:
@@ -95,17 +96,13 @@ def publish(runs: str | Path, dest: str | Path, policies: bool = True, eval_thre
         for f in sorted((folder / RESULTS_AT).iterdir()):
             if f.suffix in (".json", ".csv") and not f.name.startswith("."):
                 shutil.copyfile(f, target / RESULTS_AT / f.name)
-        if not policies:
-            shutil.copyfile(folder / CONFIG, target / CONFIG)
-        else:
+        if policies:
             budgets = _budgets(target / RESULTS_AT)
             with tempfile.TemporaryDirectory(dir=target) as fresh:
-                frames = export_policy(folder, fresh)
-                if frames in budgets or not (target / POLICY).exists():
+                if export_policy(folder, fresh) in budgets or not (target / POLICY).exists():
                     os.replace(Path(fresh) / POLICY, target / POLICY)
-                os.replace(Path(fresh) / CONFIG, target / CONFIG)
-        if eval_threads is not None:
-            with_eval_threads(target / CONFIG, eval_threads)
+        config = published_config(folder / CONFIG, eval_threads)  # once, whole (export_policy's copy is the same bytes)
+        write_atomic(target / CONFIG, lambda f: f.write(config))
         done.append(target)
     if not done:
         raise ConfigError(f"no run with {RESULTS_AT}/ below {runs}")

@@ -130,7 +130,7 @@ def stages(runs: Path) -> list[dict[str, list[list[str]]]]:
     fidelity.ROW_ABLATIONS (200k), MO and FI300 to 300k, MO and FI300 on to 1M (an extension)."""
     train = [sys.executable, "-m", "runners.train", "-m", "experiment=fidelity"]
     quiet = ["logger=none", "progress=false", f"algo.precision={PRECISION}"]
-    common = quiet + [f"algo.num_threads={EVAL_THREADS}"]   # one core each: training and evaluations on 1 thread
+    common = quiet + ["algo.num_threads=1", f"eval.num_threads={EVAL_THREADS}"]   # one core each
     ablations = {name: train + ["controller=mc", f"total_frames={fidelity.ABLATION_FRAMES}", *overrides] + common
                  + [f"hydra.sweep.dir={ablation_runs(runs) / name}"]
                  for name, (overrides, _) in fidelity.ABLATIONS.items()}
